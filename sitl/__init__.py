@@ -1,0 +1,1 @@
+"""sitl: the simulated plant (rigid body, motors, navigation errors) and its runners."""

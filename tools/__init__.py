@@ -1,0 +1,1 @@
+"""tools: the design mathematics' command-line faces (design-gains, figures)."""
