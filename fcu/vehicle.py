@@ -145,7 +145,7 @@ def _check_inertia(value: Any, source: str) -> tuple[tuple[float, float, float],
 
 def from_mapping(data: Any, source: str = "vehicle", base: Vehicle | None = None) -> Vehicle:
     """Validate a mapping (from YAML) into a Vehicle; keys missing from it come from ``base``
-    (the thesis vehicle when None is given and the file is not the default itself)."""
+    when one is given, else every key not marked optional must be present."""
     if not isinstance(data, dict):
         raise VehicleError(f"{source}: expected a YAML mapping of vehicle keys")
     allowed = ", ".join(FIELDS)
@@ -178,7 +178,8 @@ def from_mapping(data: Any, source: str = "vehicle", base: Vehicle | None = None
 
 
 def load(path: str | Path, base: Vehicle | None = None) -> Vehicle:
-    """Load a vehicle YAML file; keys it omits default to the thesis vehicle's."""
+    """Load a vehicle YAML file. Every key not marked optional in FIELDS must be present,
+    unless ``base`` is given, whose values then fill the keys the file omits."""
     p = Path(path)
     try:
         text = p.read_text()
@@ -190,7 +191,7 @@ def load(path: str | Path, base: Vehicle | None = None) -> Vehicle:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         where = f" at line {line + 1}" if line is not None else ""
         raise VehicleError(f"{p}: not valid YAML{where}") from None
-    return from_mapping(data, source=str(p), base=thesis_vehicle() if base is None else base)
+    return from_mapping(data, source=str(p), base=base)
 
 
 def thesis_vehicle() -> Vehicle:

@@ -102,7 +102,6 @@ class Design:
             "conventions": p.conventions.name,
             "psi": p.conventions.psi,
             "request": self.request,
-            "target": self.target,
             "problem": {
                 "lambda_min_kgm2": p.lambda_min, "lambda_max_kgm2": p.lambda_max,
                 "kappa_max_deg": math.degrees(p.kappa_max), "chi_max_dps":
@@ -113,6 +112,10 @@ class Design:
             },
             "admissible": self.admissible,
         }
+        if self.request == "ts" and self.target is not None:
+            out["target_ts_ms"] = self.target * 1e3
+        if self.request == "error" and self.target is not None:
+            out["target_error_deg"] = self.target
         reason = ev.reason()
         if reason is not None:
             out["reason"] = reason
@@ -377,3 +380,35 @@ def tradeoff_curve(p: DesignProblem, n: int = 25, grid: Grid = Grid()) -> Curve:
         curve.designs.append(_design(p, x, "ts", float(t)))
     curve.designs.append(hi)
     return curve
+
+
+def best_for_ts_on_slice(p: DesignProblem, ts_s: float, c: float, n: int = 60,
+                         kR_range: tuple[float, float] = (1e-3, 1.0),
+                         kW_range: tuple[float, float] = (1e-4, 1.0)) -> Design:
+    """Smallest error with TsMAX >= ts_s on the plane of constant cross gain c (Fig 7.2's
+    P0 is this point for the acrobatic mode, c = 0.002, Ts = 10 ms). kR and kW are searched
+    on a log grid of n x n inside the given ranges, then refined with SLSQP."""
+    lo = np.log10([kR_range[0], kW_range[0]])
+    hi = np.log10([kR_range[1], kW_range[1]])
+    U, V = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n),
+                       indexing="ij")
+    ev = design.evaluate(10.0**U, 10.0**V, c, p)
+    ok = ev.admissible & (ev.ts_max >= ts_s)
+    if not np.any(ok):
+        raise InfeasibleError(_infeasible_message(p, "ts", ts_s) + f" on the slice c = {c:g}")
+    i = np.unravel_index(np.nanargmin(np.where(ok, ev.error_deg, np.inf)), U.shape)
+    x0 = np.array([U[i], V[i]])
+
+    def err(x: np.ndarray) -> float:
+        e = design.evaluate(10.0 ** x[0], 10.0 ** x[1], c, p)
+        return float(e.error_deg) if bool(e.admissible) else _BIG
+
+    def log_ts(x: np.ndarray) -> float:
+        e = design.evaluate(10.0 ** x[0], 10.0 ** x[1], c, p)
+        return math.log(float(e.ts_max)) - math.log(ts_s) if bool(e.admissible) else -_BIG
+
+    res = minimize(err, x0, method="SLSQP", bounds=list(zip(lo, hi, strict=True)),
+                   constraints=[{"type": "ineq", "fun": log_ts}],
+                   options={"maxiter": 200, "ftol": 1e-12})
+    x = res.x if (log_ts(res.x) >= -1e-6 and err(res.x) <= err(x0)) else x0
+    return Design(p, float(10.0 ** x[0]), float(10.0 ** x[1]), float(c), "ts", ts_s)

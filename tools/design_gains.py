@@ -1,0 +1,315 @@
+"""design-gains: navigation error bounds + flight envelope -> gains (kR, kW, c) and TsMAX.
+
+Exit codes: 0 done; 1 the request is infeasible (no admissible design meets it, or the gains
+given to --evaluate are not a valid design beyond (3.49)); 2 bad input (one line on stderr
+naming the field and what is allowed). No file is written unless the exit code is 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+from fcu import design, parameters, paramfile
+from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
+from tools import gain_search as gs
+
+PROG = "design-gains"
+
+
+class BadInput(Exception):  # noqa: N818 - a user-input condition, not a program error
+    """Bad command-line input; the message is one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise BadInput(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description=(
+        "Turn inertia bounds, navigation error bounds and a flight mode into controller gains "
+        "(kR, kW, c), the error ellipse and the sample-time bound TsMAX (thesis ch. 4-7). "
+        "Defaults: the thesis vehicle (Table 7.1), acrobatic mode, the 'thesis' reading."))
+    p.add_argument("--mode", default="acrobatic", choices=list(design.MODES),
+                   help="flight mode (Tables 7.2-7.4); default acrobatic")
+    p.add_argument("--vehicle", metavar="FILE.yaml", help="vehicle YAML (default: thesis)")
+    p.add_argument("--lambda-min", type=float, metavar="KGM2",
+                   help="smallest inertia eigenvalue bound, kg m^2")
+    p.add_argument("--lambda-max", type=float, metavar="KGM2",
+                   help="largest inertia eigenvalue bound, kg m^2")
+    p.add_argument("--kappa-deg", type=float, metavar="D",
+                   help="attitude measurement error bound kappa_max, deg (4.4)")
+    p.add_argument("--chi-dps", type=float, metavar="D",
+                   help="rate measurement error bound chi_max, deg/s (4.5)")
+    p.add_argument("--delta-r", type=float, metavar="NM",
+                   help="unmodelled torque bound deltaR, N m (default deltaE/10)")
+    p.add_argument("--omega-max-dps", type=float, metavar="D", help="|Omega| bound, deg/s")
+    p.add_argument("--omegad-max-dps", type=float, metavar="D", help="|Omega_d| bound, deg/s")
+    p.add_argument("--domegad-max-dps2", type=float, metavar="D",
+                   help="|dOmega_d| bound, deg/s^2")
+    p.add_argument("--conventions", default="thesis", choices=[r.value for r in design.Reading],
+                   help="reading of Table 5.1 (MATH.md): thesis (default) or corrected")
+    p.add_argument("--psi", type=float, default=1.0,
+                   help="sublevel psi in (0, 2) for b = 2/(2-psi) (corrected reading only)")
+    req = p.add_mutually_exclusive_group(required=True)
+    req.add_argument("--ts-ms", type=float, metavar="T",
+                     help="required sample time: smallest error with TsMAX >= T ms")
+    req.add_argument("--error-deg", type=float, metavar="E",
+                     help="required error: largest TsMAX with error <= E deg")
+    req.add_argument("--evaluate", type=float, nargs=3, metavar=("KR", "KW", "C"),
+                     help="evaluate given gains (SI: N m, N m s, N m s)")
+    req.add_argument("--ceiling", action="store_true",
+                     help="largest TsMAX over all admissible gains")
+    req.add_argument("--curve", action="store_true", help="the trade-off curve t(e) (6.5)")
+    p.add_argument("--points", type=int, default=25, help="points on --curve (default 25)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--out", metavar="FILE", help="write a parameter file the fcu loads")
+    p.add_argument("--format", default="params", choices=paramfile.FORMATS,
+                   help="parameter file format: params (QGC, default), parm, yaml")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the thesis's figures (7.2-7.7)")
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# Input validation
+# --------------------------------------------------------------------------------------------
+
+def _finite(name: str, value: float | None, positive: bool) -> None:
+    if value is None:
+        return
+    if not math.isfinite(value) or (value <= 0.0 if positive else value < 0.0):
+        need = "a finite number > 0" if positive else "a finite number >= 0"
+        raise BadInput(f"{name} {value!r} is not allowed; expected {need}")
+
+
+def problem_from_args(args: argparse.Namespace) -> tuple[design.DesignProblem, Vehicle]:
+    """The design problem the flags describe (flags override the mode's and vehicle's)."""
+    for flag, positive in (("lambda_min", True), ("lambda_max", True), ("kappa_deg", False),
+                           ("chi_dps", False), ("delta_r", False), ("omega_max_dps", False),
+                           ("omegad_max_dps", False), ("domegad_max_dps2", False)):
+        _finite("--" + flag.replace("_", "-"), getattr(args, flag), positive)
+    try:
+        veh = load(args.vehicle) if args.vehicle else thesis_vehicle()
+    except VehicleError as exc:
+        raise BadInput(str(exc)) from None
+    base = design.MODES[args.mode]
+    mode = design.FlightMode(
+        base.name,
+        base.Omega_max if args.omega_max_dps is None else args.omega_max_dps * design.DEG,
+        base.Omegad_max if args.omegad_max_dps is None else args.omegad_max_dps * design.DEG,
+        base.dOmegad_max if args.domegad_max_dps2 is None
+        else args.domegad_max_dps2 * design.DEG)
+    lam_min = veh.lambda_min if args.lambda_min is None else args.lambda_min
+    lam_max = veh.lambda_max if args.lambda_max is None else args.lambda_max
+    if lam_min > lam_max:
+        raise BadInput(f"--lambda-min {lam_min:g} is above --lambda-max {lam_max:g}; "
+                       "expected lambda-min <= lambda-max")
+    if not 0.0 < args.psi < 2.0:
+        raise BadInput(f"--psi {args.psi!r} is not allowed; expected 0 < psi < 2")
+    kappa = veh.kappa_max if args.kappa_deg is None else args.kappa_deg * design.DEG
+    if kappa >= math.pi:
+        raise BadInput(f"--kappa-deg {math.degrees(kappa):g} is not allowed; expected < 180")
+    try:
+        prob = design.DesignProblem(
+            lambda_min=lam_min, lambda_max=lam_max, kappa_max=kappa,
+            chi_max=veh.chi_max if args.chi_dps is None else args.chi_dps * design.DEG,
+            mode=mode, delta_r=veh.delta_r_nm if args.delta_r is None else args.delta_r,
+            conventions=design.Conventions(design.Reading(args.conventions), args.psi))
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    return prob, veh
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+
+def param_values(d: gs.Design, veh: Vehicle, ts_ms: float) -> dict[str, float]:
+    """The fcu parameter set for a design on a vehicle at sample time ts_ms."""
+    p = d.problem
+    J = veh.J
+    v = parameters.defaults()
+    v.update({
+        "ATT_KR": d.kR, "ATT_KW": d.kW, "ATT_C": d.c, "ATT_TS_MS": ts_ms,
+        "ATT_MODE": parameters.MODE_CODES[p.mode.name],
+        "ATT_READING": parameters.READING_CODES[p.conventions.name],
+        "ATT_WMAX_DPS": math.degrees(p.mode.Omega_max),
+        "ATT_WDMAX_DPS": math.degrees(p.mode.Omegad_max),
+        "ATT_DWDMAX_DPS2": math.degrees(p.mode.dOmegad_max),
+        "ATT_DELTA_R": -1.0 if p.delta_r is None else p.delta_r,
+        "NAV_KAPPA_DEG": math.degrees(p.kappa_max), "NAV_CHI_DPS": math.degrees(p.chi_max),
+        "VEH_JXX": J[0, 0], "VEH_JYY": J[1, 1], "VEH_JZZ": J[2, 2],
+        "VEH_JXY": J[0, 1], "VEH_JXZ": J[0, 2], "VEH_JYZ": J[1, 2],
+        "VEH_LAM_MIN": p.lambda_min, "VEH_LAM_MAX": p.lambda_max,
+        "VEH_MASS": veh.mass_kg, "VEH_ARM": veh.arm_m, "VEH_FMAX": veh.fmax_n,
+        "VEH_KM": veh.km_m,
+    })
+    return {k: float(x) for k, x in v.items()}
+
+
+def file_ts_ms(d: gs.Design) -> float:
+    """Ts written to the file: the requested Ts, else TsMAX rounded down to 0.01 ms (never
+    below the 0.5 ms floor of ATT_TS_MS)."""
+    if d.request == "ts" and d.target is not None:
+        return d.target * 1e3
+    return max(0.5, math.floor(d.ts_max * 1e5) / 100.0)
+
+
+def header_lines(d: gs.Design, ts_ms: float) -> list[str]:
+    p = d.problem
+    return [
+        "Onboard parameters for the SO(3) attitude fcu, written by design-gains",
+        f"design: request {d.request}"
+        + (f" {d.target:g}" if d.target is not None and d.request == "error" else "")
+        + (f" {d.target * 1e3:g} ms" if d.target is not None and d.request == "ts" else ""),
+        f"mode: {p.mode.name}; conventions (Table 5.1 reading): {p.conventions.name}",
+        f"TsMAX: {d.ts_max * 1e3:.6g} ms; Ts: {ts_ms:g} ms; error: {d.error_deg:.6g} deg",
+        "",
+    ]
+
+
+def _table(d: gs.Design) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    out = d.to_dict()
+    t = Table(title=f"design-gains: {out['mode']} mode, {out['conventions']} reading, "
+                    f"request {out['request']}")
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    t.add_column("unit")
+
+    def fmt(x: Any) -> str:
+        return "n/a" if x is None else f"{x:.6g}"
+
+    rows = [("kR", out["kR"], "N m"), ("kW", out["kW"], "N m s"), ("c", out["c"], "N m s"),
+            ("c limit (3.49)", out["c_max"], "N m s"),
+            ("TsMAX (5.16)", out["ts_max_ms"], "ms"),
+            ("TsMAX robust (Table 5.2)", out["ts_max_robust_ms"], "ms"),
+            ("error (7.1)", out["error_deg"], "deg"),
+            ("ellipse |eR| extreme", out["ellipse"]["eR_deg"], "deg"),
+            ("ellipse |eW| extreme", out["ellipse"]["eW_dps"], "deg/s"),
+            ("deltaE (4.22)", out["deltaE"], "N m"), ("deltaR", out["deltaR"], "N m"),
+            ("a (4.27)", out["a"], "rad/s")]
+    for name, val, unit in rows:
+        t.add_row(name, fmt(val), unit)
+    t.add_row("admissible", str(out["admissible"]), "")
+    Console().print(t)
+
+
+def _curve_table(curve: gs.Curve) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"t(e): {curve.problem.mode.name} mode, "
+                    f"{curve.problem.conventions.name} reading")
+    for col in ("error deg", "TsMAX ms", "kR", "kW", "c"):
+        t.add_column(col, justify="right")
+    for d in curve.designs:
+        t.add_row(f"{d.error_deg:.4g}", f"{d.ts_max * 1e3:.4g}", f"{d.kR:.5g}",
+                  f"{d.kW:.5g}", f"{d.c:.5g}")
+    Console().print(t)
+
+
+def _fail(code: int, message: str) -> int:
+    print(f"{PROG}: {message}", file=sys.stderr)
+    return code
+
+
+def run(argv: list[str] | None = None) -> int:
+    """The command; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        problem, veh = problem_from_args(args)
+        if args.points < 2:
+            raise BadInput(f"--points {args.points} is not allowed; expected >= 2")
+        for flag, value in (("--ts-ms", args.ts_ms), ("--error-deg", args.error_deg)):
+            _finite(flag, value, positive=True)
+        if args.evaluate is not None:
+            kR, kW, c = args.evaluate
+            for name, v in (("KR", kR), ("KW", kW), ("C", c)):
+                _finite(f"--evaluate {name}", v, positive=True)
+            c_max = float(design.c_limit(kR, kW, problem.lambda_min, problem.lambda_max))
+            if not c < c_max:
+                raise BadInput(f"--evaluate C {c:g} is outside (3.49); allowed: 0 < C < "
+                               f"{c_max:.6g} for KR {kR:g}, KW {kW:g} and the inertia bounds")
+    except BadInput as exc:
+        return _fail(2, str(exc))
+
+    if args.curve:
+        try:
+            curve = gs.tradeoff_curve(problem, n=args.points)
+        except gs.InfeasibleError as exc:
+            return _fail(1, str(exc))
+        if args.json:
+            print(json.dumps(curve.to_dict() | {"problem": curve.designs[0].to_dict()["problem"]}))
+        else:
+            _curve_table(curve)
+        chosen = curve.designs[-1]
+        return _write_outputs(args, chosen, veh, curves={problem.mode.name: curve})
+
+    try:
+        if args.ts_ms is not None:
+            d = gs.best_for_ts(problem, args.ts_ms / 1e3)
+        elif args.error_deg is not None:
+            d = gs.best_for_error(problem, args.error_deg)
+        elif args.ceiling:
+            d = gs.ceiling(problem)
+        else:
+            d = gs.evaluate(problem, *args.evaluate)
+    except gs.InfeasibleError as exc:
+        if args.json:
+            print(json.dumps({"admissible": False, "reason": str(exc),
+                              "mode": problem.mode.name,
+                              "conventions": problem.conventions.name}))
+        return _fail(1, str(exc))
+
+    if args.json:
+        print(json.dumps(d.to_dict()))
+    else:
+        _table(d)
+    if not d.admissible:
+        return _fail(1, d.evaluation.reason() or "not an admissible design")
+    return _write_outputs(args, d, veh)
+
+
+def _write_outputs(args: argparse.Namespace, d: gs.Design, veh: Vehicle,
+                   curves: dict[str, gs.Curve] | None = None) -> int:
+    if args.out:
+        ts_ms = file_ts_ms(d)
+        values = param_values(d, veh, ts_ms)
+        why = parameters.check_set(values)
+        if why:
+            return _fail(1, f"cannot write {args.out}: {why}")
+        try:
+            paramfile.write(args.out, values, args.format, header_lines(d, ts_ms))
+        except OSError as exc:
+            return _fail(2, f"--out {args.out}: cannot write ({exc.strerror})")
+        if not args.json:
+            print(f"wrote {args.out} ({args.format}, Ts {ts_ms:g} ms)", file=sys.stderr)
+    if args.plot:
+        from tools import figures
+
+        try:
+            figures.plot_request(Path(args.plot), d.problem, d, curves)
+        except OSError as exc:
+            return _fail(2, f"--plot {args.plot}: cannot write ({exc.strerror})")
+        if not args.json:
+            print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    sys.exit(run(argv))
+
+
+if __name__ == "__main__":
+    main()
