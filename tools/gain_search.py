@@ -362,19 +362,23 @@ class Curve:
         }
 
 
-def tradeoff_curve(p: DesignProblem, n: int = 25, grid: Grid = Grid()) -> Curve:
-    """t(e) from the smallest reachable error to the TsMAX ceiling, n points (6.5).
+def tradeoff_curve(p: DesignProblem, n: int = 25, grid: Grid = Grid(),
+                   ts_min_s: float = 0.5e-3) -> Curve:
+    """t(e) (6.5) as n designs, from TsMAX = ts_min_s to the TsMAX ceiling.
 
-    Each point is the best design for a TsMAX between that of the min-error design and the
-    ceiling; each solve is warm-started from its neighbour and seeded from one shared grid.
+    The smallest error of a mode is approached only as the gains grow without bound
+    (TsMAX -> 0), so the curve starts at a least useful sample time instead: 0.5 ms, the
+    thesis's reference plant step and the fcu's smallest Ts. Each point is the best design for
+    its TsMAX (which gives t(e) at that design's error), warm-started from its neighbour and
+    seeded from one shared grid.
     """
     table = _grid_table(p, grid)
-    lo = _design(p, _solve(p, "min-error", None, grid, table), "min-error", None)
     hi = _design(p, _solve(p, "ceiling", None, grid, table), "ceiling", None)
-    curve = Curve(p, [lo])
-    t_lo, t_hi = lo.ts_max, hi.ts_max
+    if hi.ts_max <= ts_min_s:
+        return Curve(p, [hi])
+    curve = Curve(p)
     x_prev: np.ndarray | None = None
-    for t in np.linspace(t_lo, t_hi, n)[1:-1]:
+    for t in np.linspace(ts_min_s, hi.ts_max, n)[:-1]:
         x = _solve(p, "ts", float(t), grid, table, starts=2, x_warm=x_prev)
         x_prev = x
         curve.designs.append(_design(p, x, "ts", float(t)))
