@@ -309,11 +309,14 @@ def best_for_ts(p: DesignProblem, ts_s: float, grid: Grid = Grid()) -> Design:
     """Gains with the smallest error (7.1) among those with TsMAX >= ts_s (s)."""
     if not (math.isfinite(ts_s) and ts_s > 0.0):
         raise ValueError(f"Ts = {ts_s!r} s: expected a positive sample time")
-    ceil = ceiling(p, grid)
-    if ceil.ts_max < ts_s * (1.0 - 1e-9):
-        raise InfeasibleError(_infeasible_message(p, "ts", ts_s)
-                         + f" (the largest TsMAX is {ceil.ts_max * 1e3:.3g} ms)")
-    return _design(p, _solve(p, "ts", ts_s, grid), "ts", ts_s)
+    table = _grid_table(p, grid)
+    if not np.any(table.ts >= ts_s):
+        # Nothing on the grid reaches ts_s: the ceiling (refined) decides, and names itself.
+        ceil = _design(p, _solve(p, "ceiling", None, grid, table), "ceiling", None)
+        if ceil.ts_max < ts_s * (1.0 - 1e-9):
+            raise InfeasibleError(_infeasible_message(p, "ts", ts_s)
+                                  + f" (the largest TsMAX is {ceil.ts_max * 1e3:.3g} ms)")
+    return _design(p, _solve(p, "ts", ts_s, grid, table), "ts", ts_s)
 
 
 def best_for_error(p: DesignProblem, error_deg: float, grid: Grid = Grid()) -> Design:
