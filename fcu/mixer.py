@@ -100,18 +100,29 @@ class QuadXMixer:
         if rp_scale < 1.0:
             F_rp = tuple(rp_scale * x for x in F_rp)  # type: ignore[assignment]
             lo, hi = lo * rp_scale, hi * rp_scale
-        # 2. Collective: per-rotor offset t as close to thrust/4 as the range allows.
-        t = min(max(thrust / 4.0, -lo), fmax - hi)
+        # 2. Collective, then 3. yaw. Rotor i gets t + F_rp[i] + s F_yaw[i] with the per-rotor
+        # offset t and the yaw fraction s in [0, 1]. Thrust outranks yaw: t is the value
+        # nearest thrust/4 for which some s keeps every rotor in [0, Fmax] (yaw can make room,
+        # so a request that fits is never changed); then s is the largest that fits at t.
+        tau = thrust / 4.0
+        Y = abs(F_yaw[0])  # the yaw part has the same size on every rotor
+        if Y == 0.0:
+            t = min(max(tau, -lo), fmax - hi)
+            s = 1.0
+        else:
+            up = [F_rp[i] for i in range(4) if F_yaw[i] > 0.0]  # rotors the yaw pushes up
+            dn = [F_rp[i] for i in range(4) if F_yaw[i] < 0.0]
+            lo_u, hi_u, lo_d, hi_d = min(up), max(up), min(dn), max(dn)
+            # For a given s, t lies in [max(-lo_u - sY, -lo_d + sY), min(fmax - hi_u - sY,
+            # fmax - hi_d + sY)], non-empty for s Y <= (fmax + lo_d - hi_u)/2.
+            s_feas = min(1.0, max(0.0, (fmax + lo_d - hi_u) / (2.0 * Y)))
+            s_a = min(max((lo_d - lo_u) / (2.0 * Y), 0.0), s_feas)  # minimises the lower end
+            s_b = min(max((hi_d - hi_u) / (2.0 * Y), 0.0), s_feas)  # maximises the upper end
+            t_lo = max(-lo_u - s_a * Y, -lo_d + s_a * Y)
+            t_hi = min(fmax - hi_u - s_b * Y, fmax - hi_d + s_b * Y)
+            t = min(max(tau, t_lo), t_hi)
+            s = max(0.0, min(1.0, (fmax - t - hi_u) / Y, (t + lo_d) / Y))
         base = [x + t for x in F_rp]
-        # 3. Yaw: the largest fraction s in [0, 1] that keeps every rotor in range.
-        s = 1.0
-        for i in range(4):
-            fy = F_yaw[i]
-            if fy > 0.0:
-                s = min(s, (fmax - base[i]) / fy)
-            elif fy < 0.0:
-                s = min(s, base[i] / -fy)
-        s = max(0.0, s)
         forces = tuple(min(fmax, max(0.0, base[i] + s * F_yaw[i])) for i in range(4))
         T, M = self.wrench(forces)
         saturated = rp_scale < 1.0 or s < 1.0 or abs(t - thrust / 4.0) > 1e-12

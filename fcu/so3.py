@@ -42,21 +42,23 @@ def exp(phi: Vec3) -> Mat3:
 def log(R: Mat3) -> Vec3:
     """Rotation vector phi with exp(phi) == R and |phi| in [0, pi]."""
     cos_t = min(1.0, max(-1.0, 0.5 * (float(np.trace(R)) - 1.0)))
-    theta = math.acos(cos_t)
+    w = vee(R - R.T)  # 2 sin(theta) n
+    # atan2 keeps theta accurate near 0 and near pi, where acos of the trace alone is not.
+    theta = math.atan2(0.5 * float(np.linalg.norm(w)), cos_t)
     if theta < 1e-6:
-        return 0.5 * vee(R - R.T) * (1.0 + theta**2 / 6.0)
-    if math.pi - theta < 1e-4:
-        # Near pi the skew part vanishes; read the axis from the symmetric part R + I = 2 n n^T.
-        B = 0.5 * (R + _EYE3)
+        return 0.5 * w * (1.0 + theta**2 / 6.0)
+    if math.pi - theta < 1e-2:
+        # Near pi the skew part vanishes; read the axis from the symmetric part,
+        # (R + R^T)/2 = cos(theta) I + (1 - cos(theta)) n n^T.
+        B = (0.5 * (R + R.T) - cos_t * _EYE3) / (1.0 - cos_t)
         k = int(np.argmax(np.diag(B)))
         n = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
         n /= np.linalg.norm(n)
         # Fix the sign with the (small) skew part when it is informative.
-        w = vee(R - R.T)
         if float(w @ n) < 0.0:
             n = -n
         return theta * n
-    return (theta / (2.0 * math.sin(theta))) * vee(R - R.T)
+    return (theta / (2.0 * math.sin(theta))) * w
 
 
 def angle_between(X: Mat3, Y: Mat3) -> float:
@@ -82,10 +84,11 @@ def euler_zyx_to_R(roll: float, pitch: float, yaw: float) -> Mat3:
 
 def R_to_euler_zyx(R: Mat3) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in rad with pitch in [-pi/2, pi/2]; at gimbal lock roll is set to 0."""
-    sp = -float(R[2, 0])
-    sp = min(1.0, max(-1.0, sp))
-    pitch = math.asin(sp)
-    if abs(sp) > 1.0 - 1e-12:
+    # The inverse map of 2.1.26: pitch = atan2(-R31, sqrt(R32^2 + R33^2)). asin(-R31) loses
+    # half the digits near +-pi/2, and a test on |R31| cannot resolve cos(pitch) below ~1e-6.
+    cp = math.hypot(float(R[2, 1]), float(R[2, 2]))
+    pitch = math.atan2(-float(R[2, 0]), cp)
+    if cp < 1e-8:
         roll = 0.0
         yaw = math.atan2(-float(R[0, 1]), float(R[1, 1]))
     else:
