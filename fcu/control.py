@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from fcu import design
 from fcu.vec import EYE, ZERO, Mat3, Vec3, cross, dot, inv_sym, m3, mtm, mv, norm, v3
@@ -55,8 +55,7 @@ class Command:
                    ZERO if dOmega_d is None else v3(dOmega_d))
 
 
-@dataclass(frozen=True)
-class AttitudeErrors:
+class AttitudeErrors(NamedTuple):
     """The errors of Table 3.1 for one (R, Omega, command)."""
 
     Psi: float  # (3.6) 1 - cos(theta)

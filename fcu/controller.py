@@ -6,16 +6,14 @@ measured attitude R_bar and rate Omega_bar + command + collective thrust
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from fcu.control import AttitudeErrors, Command, GeometricLaw, attitude_errors
 from fcu.mixer import MixerOutput, QuadXMixer
 from fcu.vec import Vec3, m3, v3
 
 
-@dataclass(frozen=True)
-class TickOutput:
+class TickOutput(NamedTuple):
     """What one tick computed: errors, commanded torque (N m), the mix and the controls."""
 
     errors: AttitudeErrors

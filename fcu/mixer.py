@@ -26,8 +26,7 @@ Actuator commands: HIL_ACTUATOR_CONTROLS.controls[i] = u_i in [0, 1] with F_i = 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 #: Roll-, pitch- and yaw-sign pattern of the four motors (PX4 quad X order).
 _ROLL = (-1.0, 1.0, 1.0, -1.0)
@@ -37,8 +36,7 @@ _YAW = (1.0, 1.0, -1.0, -1.0)
 Forces = tuple[float, float, float, float]
 
 
-@dataclass(frozen=True)
-class MixerOutput:
+class MixerOutput(NamedTuple):
     """Rotor forces (N) after saturation, the wrench they really produce, and what was cut."""
 
     forces: Forces  # N, each in [0, Fmax]
@@ -55,6 +53,7 @@ class QuadXMixer:
 
     The sign patterns are orthogonal with squared norm 4, so the exact inverse is
     F_i = T/4 + roll_i Mx/(4 d) + pitch_i My/(4 d) + yaw_i Mz/(4 km).
+    The hot path (mix) is written out in plain floats: it runs once per control tick.
     """
 
     def __init__(self, arm: float, km: float, fmax: float) -> None:
@@ -63,56 +62,56 @@ class QuadXMixer:
                 raise ValueError(f"{name} = {v!r}: must be finite and positive")
         self.arm, self.km, self.fmax = float(arm), float(km), float(fmax)
         self.d = self.arm / math.sqrt(2.0)
+        self._k_rp = 1.0 / (4.0 * self.d)
+        self._k_yaw = 1.0 / (4.0 * self.km)
 
     def wrench(self, forces: Any) -> tuple[float, tuple[float, float, float]]:
         """Collective thrust (N) and body torque (N m) produced by rotor forces (N)."""
-        f = [float(x) for x in forces]
+        f0, f1, f2, f3 = (float(x) for x in forces)
         d, km = self.d, self.km
-        return (f[0] + f[1] + f[2] + f[3],
-                (d * sum(s * x for s, x in zip(_ROLL, f, strict=True)),
-                 d * sum(s * x for s, x in zip(_PITCH, f, strict=True)),
-                 km * sum(s * x for s, x in zip(_YAW, f, strict=True))))
-
-    def _parts(self, torque: Any) -> tuple[Forces, Forces]:
-        rx, ry = torque[0] / (4.0 * self.d), torque[1] / (4.0 * self.d)
-        rz = torque[2] / (4.0 * self.km)
-        rp = tuple(_ROLL[i] * rx + _PITCH[i] * ry for i in range(4))
-        yw = tuple(_YAW[i] * rz for i in range(4))
-        return rp, yw  # type: ignore[return-value]
+        return (f0 + f1 + f2 + f3,
+                (d * (-f0 + f1 + f2 - f3), d * (f0 - f1 + f2 - f3), km * (f0 + f1 - f2 - f3)))
 
     def allocate(self, thrust: float, torque: Any) -> Forces:
         """Unsaturated rotor forces (N) for a thrust (N) and torque (N m): the exact inverse."""
-        rp, yw = self._parts(torque)
+        rx, ry = torque[0] * self._k_rp, torque[1] * self._k_rp
+        rz = torque[2] * self._k_yaw
         t = thrust / 4.0
-        return tuple(t + rp[i] + yw[i] for i in range(4))  # type: ignore[return-value]
+        return (t - rx + ry + rz, t + rx - ry + rz, t + rx + ry - rz, t - rx - ry - rz)
 
     def mix(self, thrust: float, torque: Any) -> MixerOutput:
         """Rotor forces in [0, Fmax] with the priority roll/pitch > thrust > yaw."""
         fmax = self.fmax
-        tq = (float(torque[0]), float(torque[1]), float(torque[2]))
-        if not (math.isfinite(thrust) and all(math.isfinite(x) for x in tq)):
+        tx, ty, tz = float(torque[0]), float(torque[1]), float(torque[2])
+        thrust = float(thrust)
+        if not (math.isfinite(thrust) and math.isfinite(tx) and math.isfinite(ty)
+                and math.isfinite(tz)):
             raise ValueError("thrust and torque must be finite")
-        F_rp, F_yaw = self._parts(tq)
+        rx, ry, rz = tx * self._k_rp, ty * self._k_rp, tz * self._k_yaw
+        # Roll/pitch part of each rotor: _ROLL * rx + _PITCH * ry; a1 = -a0 and a3 = -a2.
+        a0, a2 = ry - rx, rx + ry
+        a1, a3 = -a0, -a2
         # 1. Roll and pitch: scale down only if their spread alone exceeds [0, Fmax].
-        lo, hi = min(F_rp), max(F_rp)
-        spread = hi - lo
-        rp_scale = 1.0 if spread <= fmax else fmax / spread
+        m = max(abs(a0), abs(a2))  # the spread is 2 m (the parts come in +- pairs)
+        rp_scale = 1.0 if 2.0 * m <= fmax else fmax / (2.0 * m)
         if rp_scale < 1.0:
-            F_rp = tuple(rp_scale * x for x in F_rp)  # type: ignore[assignment]
-            lo, hi = lo * rp_scale, hi * rp_scale
-        # 2. Collective, then 3. yaw. Rotor i gets t + F_rp[i] + s F_yaw[i] with the per-rotor
+            a0, a1, a2, a3 = a0 * rp_scale, a1 * rp_scale, a2 * rp_scale, a3 * rp_scale
+        lo, hi = min(a0, a1, a2, a3), max(a0, a1, a2, a3)
+        # 2. Collective, then 3. yaw. Rotor i gets t + a_i + s F_yaw_i with the per-rotor
         # offset t and the yaw fraction s in [0, 1]. Thrust outranks yaw: t is the value
         # nearest thrust/4 for which some s keeps every rotor in [0, Fmax] (yaw can make room,
         # so a request that fits is never changed); then s is the largest that fits at t.
         tau = thrust / 4.0
-        Y = abs(F_yaw[0])  # the yaw part has the same size on every rotor
+        Y = abs(rz)  # the yaw part has the same size on every rotor
         if Y == 0.0:
             t = min(max(tau, -lo), fmax - hi)
             s = 1.0
         else:
-            up = [F_rp[i] for i in range(4) if F_yaw[i] > 0.0]  # rotors the yaw pushes up
-            dn = [F_rp[i] for i in range(4) if F_yaw[i] < 0.0]
-            lo_u, hi_u, lo_d, hi_d = min(up), max(up), min(dn), max(dn)
+            # rotors the yaw pushes up (u) and down (d): 0, 1 for rz > 0, else 2, 3
+            if rz > 0.0:
+                lo_u, hi_u, lo_d, hi_d = min(a0, a1), max(a0, a1), min(a2, a3), max(a2, a3)
+            else:
+                lo_u, hi_u, lo_d, hi_d = min(a2, a3), max(a2, a3), min(a0, a1), max(a0, a1)
             # For a given s, t lies in [max(-lo_u - sY, -lo_d + sY), min(fmax - hi_u - sY,
             # fmax - hi_d + sY)], non-empty for s Y <= (fmax + lo_d - hi_u)/2.
             s_feas = min(1.0, max(0.0, (fmax + lo_d - hi_u) / (2.0 * Y)))
@@ -122,11 +121,17 @@ class QuadXMixer:
             t_hi = min(fmax - hi_u - s_b * Y, fmax - hi_d + s_b * Y)
             t = min(max(tau, t_lo), t_hi)
             s = max(0.0, min(1.0, (fmax - t - hi_u) / Y, (t + lo_d) / Y))
-        base = [x + t for x in F_rp]
-        forces = tuple(min(fmax, max(0.0, base[i] + s * F_yaw[i])) for i in range(4))
-        T, M = self.wrench(forces)
-        saturated = rp_scale < 1.0 or s < 1.0 or abs(t - thrust / 4.0) > 1e-12
-        return MixerOutput(forces, T, M, rp_scale, s, saturated)  # type: ignore[arg-type]
+        y = s * rz
+        f0 = min(fmax, max(0.0, t + a0 + y))
+        f1 = min(fmax, max(0.0, t + a1 + y))
+        f2 = min(fmax, max(0.0, t + a2 - y))
+        f3 = min(fmax, max(0.0, t + a3 - y))
+        d, km = self.d, self.km
+        torque_out = (d * (-f0 + f1 + f2 - f3), d * (f0 - f1 + f2 - f3),
+                      km * (f0 + f1 - f2 - f3))
+        saturated = rp_scale < 1.0 or s < 1.0 or abs(t - tau) > 1e-12
+        return MixerOutput((f0, f1, f2, f3), f0 + f1 + f2 + f3, torque_out, rp_scale, s,
+                           saturated)
 
     def controls(self, forces: Any) -> Forces:
         """Actuator commands u in [0, 1] for rotor forces (N): F = Fmax u^2."""

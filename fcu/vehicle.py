@@ -49,6 +49,13 @@ FIELDS: dict[str, FieldSpec] = {
                              sign="nonnegative"),
     "delta_r_nm": FieldSpec("N m", "bound on unmodelled torque (4.1); null: deltaE/10",
                             sign="nonnegative", optional=True),
+    # Plant-only keys (sitl/plant.py); absent or null means off, as in the thesis (7.5).
+    "motor_tau_s": FieldSpec("s", "first-order motor lag time constant of the rotor force; "
+                             "null or 0: none", sign="nonnegative", optional=True),
+    "drag_lin_nspm": FieldSpec("N s/m", "linear translational drag, force per m/s of "
+                               "velocity; null or 0: none", sign="nonnegative", optional=True),
+    "drag_rot_nms": FieldSpec("N m s", "linear rotational drag, torque per rad/s of body "
+                              "rate; null or 0: none", sign="nonnegative", optional=True),
 }
 
 
@@ -67,6 +74,9 @@ class Vehicle:
     delta_r_nm: float | None = None
     lambda_min_kgm2: float | None = None
     lambda_max_kgm2: float | None = None
+    motor_tau_s: float | None = None
+    drag_lin_nspm: float | None = None
+    drag_rot_nms: float | None = None
 
     @property
     def J(self) -> np.ndarray:

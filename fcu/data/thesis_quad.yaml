@@ -17,3 +17,8 @@ km_m: 0.016
 kappa_max_deg: 0.7
 chi_max_dps: 0.3
 delta_r_nm: null   # null: deltaE/10 as in Table 7.1
+# Plant-only keys (sitl): the thesis's simulator has no motor model and no aerodynamic
+# effects ("No aerodynamic effects are taken into account", 7.5), so all are off here.
+motor_tau_s: 0.0     # s, first-order rotor-force lag (0: none)
+drag_lin_nspm: 0.0   # N s/m, translational drag (0: none)
+drag_rot_nms: 0.0    # N m s, rotational drag (0: none)

@@ -1,0 +1,284 @@
+"""The ``sitl`` command line: ``sitl list`` and ``sitl run SCENARIO [options]``.
+
+Bad input (an unknown scenario or flag value, a vehicle file with a missing, negative or NaN
+field, Ts <= 0 or below the plant step, gains outside (3.49), rotors that cannot lift the
+vehicle, an output path that cannot be written): one line on stderr naming the problem, exit
+code 2, nothing written. Every check runs before the first simulation step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from fcu.control import Gains
+from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
+from sitl.disturbance import KINDS as DIST_KINDS
+from sitl.navigation import KINDS as NAV_KINDS
+from sitl.plant import PlantConfig, PlantError
+from sitl.runner import RunError, RunResult, run, save_many
+from sitl.scenarios import SCENARIOS, Options, ScenarioError, ScenarioResult
+from sitl.scenarios import get as get_scenario
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+class CliError(ValueError):
+    """Bad command-line input; the message is one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="sitl", description="SITL plant for the robust SO(3) attitude controller: "
+                "in-process runs of the thesis's experiments (7.5-7.6).")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    sub.add_parser("list", help="list the scenarios")
+    r = sub.add_parser("run", help="run a scenario")
+    r.add_argument("scenario", help="scenario name (see: sitl list)")
+    r.add_argument("--ts-ms", metavar="T", help="controller sample time Ts, ms (ts-sweep: a "
+                   "comma-separated list)")
+    r.add_argument("--gains", metavar="FILE.params", help="gains from a parameter file "
+                   "(ATT_KR, ATT_KW, ATT_C; ATT_TS_MS and ATT_MODE used when not given)")
+    r.add_argument("--kR", type=float, help="attitude gain kR, N m")
+    r.add_argument("--kW", type=float, help="rate gain kW, N m s")
+    r.add_argument("--c", type=float, help="cross gain c, N m s (must satisfy (3.49))")
+    r.add_argument("--mode", choices=("stable", "acrobatic", "super-acrobatic"),
+                   help="flight mode of the design (default: the scenario's)")
+    r.add_argument("--reading", choices=("thesis", "corrected"), default="thesis",
+                   help="reading of Table 5.1 for TsMAX (MATH.md; default thesis)")
+    r.add_argument("--seed", type=int, default=1, help="seed of the noise (default 1)")
+    r.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
+    r.add_argument("--plant-step-ms", type=float, default=0.5, metavar="H",
+                   help="plant RK4 step, ms (default 0.5, the thesis's reference)")
+    r.add_argument("--vehicle", metavar="FILE.yaml", help="vehicle file (default: thesis)")
+    r.add_argument("--nav", choices=NAV_KINDS, default="random",
+                   help="navigation errors: random (thesis), bias (constant), none")
+    r.add_argument("--disturbance", choices=DIST_KINDS, default="none",
+                   help="unmodelled torque bounded by deltaR (default none)")
+    r.add_argument("--law", choices=("robust", "geometric"), default="robust",
+                   help="control law: robust (4.13, default) or geometric (3.21)")
+    r.add_argument("--position", action="store_true",
+                   help="integrate position (6 DOF) with the altitude-hold PID")
+    r.add_argument("--imu", action="store_true", help="record synthesised HIL_SENSOR samples")
+    r.add_argument("--random-gains", type=int, default=8, metavar="N",
+                   help="random-gains: how many random admissible gain sets (default 8)")
+    r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    r.add_argument("--plot", metavar="FILE.png", help="write the scenario's figure")
+    r.add_argument("--out", metavar="FILE.npz", help="write time histories (npz) and a JSON "
+                   "summary beside it")
+    r.add_argument("--record-every", type=int, default=1, metavar="N",
+                   help="--out keeps every N-th plant sample (default 1: all)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------------
+
+def _ts_list(text: str | None, multi: bool) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    parts = [x.strip() for x in text.split(",")] if multi else [text.strip()]
+    out = []
+    for x in parts:
+        try:
+            v = float(x)
+        except ValueError:
+            raise CliError(f"--ts-ms {x!r} is not a number of milliseconds") from None
+        if not (math.isfinite(v) and v > 0.0):
+            raise CliError(f"--ts-ms {x}: Ts must be a positive number of milliseconds")
+        out.append(v)
+    return tuple(out)
+
+
+def _gains(args: argparse.Namespace) -> tuple[Gains | None, str, dict[str, float]]:
+    """Gains from --kR/--kW/--c or --gains FILE (and the file's other values)."""
+    explicit = [args.kR, args.kW, args.c]
+    if args.gains is not None:
+        if any(v is not None for v in explicit):
+            raise CliError("give either --gains FILE or --kR/--kW/--c, not both")
+        from fcu import paramfile
+
+        try:
+            values = paramfile.read(args.gains)
+        except paramfile.ParamFileError as exc:
+            raise CliError(str(exc)) from None
+        missing = [n for n in ("ATT_KR", "ATT_KW", "ATT_C") if n not in values]
+        if missing:
+            raise CliError(f"{args.gains}: missing {missing[0]} (needs ATT_KR, ATT_KW, ATT_C)")
+        return (Gains(values["ATT_KR"], values["ATT_KW"], values["ATT_C"]),
+                f"file {args.gains}", values)
+    if all(v is None for v in explicit):
+        return None, "", {}
+    if any(v is None for v in explicit):
+        raise CliError("--kR, --kW and --c go together: give all three")
+    for name, v in zip(("--kR", "--kW", "--c"), explicit, strict=True):
+        if not (math.isfinite(v) and v > 0.0):
+            raise CliError(f"{name} {v!r}: gains must be finite and positive")
+    return Gains(args.kR, args.kW, args.c), "command line", {}
+
+
+def _vehicle(path: str | None) -> Vehicle:
+    try:
+        veh = load(path) if path else thesis_vehicle()
+        PlantConfig.from_vehicle(veh).check_can_lift()
+    except (VehicleError, PlantError) as exc:
+        raise CliError(str(exc)) from None
+    return veh
+
+
+def _check_output(path: str | None, flag: str, suffixes: Sequence[str]) -> None:
+    if path is None:
+        return
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise CliError(f"{flag} {path}: expected a file ending in {' or '.join(suffixes)}")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise CliError(f"{flag} {path}: directory {parent} does not exist")
+    if p.is_dir():
+        raise CliError(f"{flag} {path}: is a directory")
+
+
+def prepare(args: argparse.Namespace) -> tuple[Any, Options]:
+    """Validate everything; return the scenario and its options (CliError otherwise)."""
+    sc = get_scenario(args.scenario)
+    gains, source, file_values = _gains(args)
+    ts = _ts_list(args.ts_ms, multi=sc.name == "ts-sweep")
+    mode = args.mode
+    if file_values:
+        from fcu.parameters import MODE_CODES
+
+        if ts is None and "ATT_TS_MS" in file_values:
+            ts = (file_values["ATT_TS_MS"],)
+        if mode is None and "ATT_MODE" in file_values:
+            names = {v: k for k, v in MODE_CODES.items()}
+            mode = names.get(int(file_values["ATT_MODE"]))
+    if not 1 <= args.record_every <= 1_000_000:
+        raise CliError(f"--record-every {args.record_every}: expected 1 ... 1000000")
+    if args.seed < 0:
+        raise CliError(f"--seed {args.seed}: expected a whole number >= 0")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise CliError(f"--duration {args.duration!r}: expected a positive number of seconds")
+    if not (math.isfinite(args.plant_step_ms) and args.plant_step_ms > 0.0):
+        raise CliError(f"--plant-step-ms {args.plant_step_ms!r}: expected a positive number")
+    if ts is not None:
+        for t in ts:
+            if t < args.plant_step_ms:
+                raise CliError(f"--ts-ms {t:g}: Ts is smaller than the plant step "
+                               f"{args.plant_step_ms:g} ms")
+    _check_output(args.out, "--out", (".npz",))
+    _check_output(args.plot, "--plot", PLOT_SUFFIXES)
+    opts = Options(vehicle=_vehicle(args.vehicle), ts_ms=ts, gains=gains, gains_source=source,
+                   mode=mode, reading=args.reading, seed=args.seed, duration_s=args.duration,
+                   plant_step_ms=args.plant_step_ms, nav=args.nav,
+                   disturbance=args.disturbance, law=args.law, position=args.position,
+                   imu=args.imu, n_random=args.random_gains)
+    return sc, opts
+
+
+# --------------------------------------------------------------------------------------------
+# Running and reporting
+# --------------------------------------------------------------------------------------------
+
+def _run_all(sc: Any, opts: Options, show_progress: bool) -> ScenarioResult:
+    specs, labels, notes, extra = sc.build(opts, sc)
+    for spec in specs:  # every check before the first step
+        spec.validate()
+    runs: list[RunResult] = []
+    if not show_progress:
+        runs = [run(spec) for spec in specs]
+        return ScenarioResult(sc.name, runs, labels, notes, extra)
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
+            "{task.percentage:>5.1f}%"), TimeElapsedColumn(),
+            console=Console(stderr=True), transient=True) as prog:
+        for spec, label in zip(specs, labels, strict=True):
+            task = prog.add_task(f"{sc.name} {label}", total=1.0)
+
+            def cb(done: int, total: int, task: Any = task) -> None:
+                prog.update(task, completed=done / max(total, 1))
+
+            runs.append(run(spec, cb))
+    return ScenarioResult(sc.name, runs, labels, notes, extra)
+
+
+def _print_table(res: ScenarioResult) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console() if sys.stdout.isatty() else Console(width=160)
+    t = Table(title=f"sitl {res.scenario}")
+    for col in ("run", "Ts ms", "kR", "kW", "c", "outcome", "final eR deg", "final eW deg/s",
+                "max eR deg", "max eW deg/s", "in ellipse", "ellipse eR/eW"):
+        t.add_column(col, justify="right")
+    for r, lb in zip(res.runs, res.labels, strict=True):
+        s = r.summary
+        e = s["ellipse"]
+        ell = f"{e['eR_deg']:.2f}/{e['eW_dps']:.2f}" if e["exists"] else "-"
+        t.add_row(lb, f"{s['ts_ms']:g}", f"{s['gains']['kR']:.4g}", f"{s['gains']['kW']:.4g}",
+                  f"{s['gains']['c']:.4g}", s["outcome"], f"{s['final_eR_deg']:.3f}",
+                  f"{s['final_eW_dps']:.3f}", f"{s['max_eR_deg']:.2f}",
+                  f"{s['max_eW_dps']:.2f}", f"{s['inside_ellipse_fraction']:.3f}", ell)
+    con.print(t)
+    notes = list(dict.fromkeys(res.notes + [n for r in res.runs for n in r.summary["notes"]]))
+    for n in notes:
+        con.print(f"note: {n}", highlight=False)
+    sim = sum(r.summary["sim_seconds"] for r in res.runs)
+    wall = sum(r.summary["wall_seconds"] for r in res.runs)
+    con.print(f"{sim:g} simulated s in {wall:.2f} wall s ({sim / max(wall, 1e-9):.0f}x real "
+              "time)", highlight=False)
+
+
+def cmd_list() -> int:
+    width = max(len(n) for n in SCENARIOS)
+    for name, sc in SCENARIOS.items():
+        ts = "sweep" if name == "ts-sweep" else f"Ts {sc.ts_ms:g} ms"
+        print(f"{name:<{width}}  {sc.summary} [{sc.mode}, {ts}, {sc.duration_s:g} s]")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.cmd == "list":
+        return cmd_list()
+    try:
+        sc, opts = prepare(args)
+        show = not args.quiet and sys.stderr.isatty()
+        res = _run_all(sc, opts, show)
+    except (CliError, ScenarioError, RunError, VehicleError, PlantError) as exc:
+        sys.stderr.write(f"sitl: error: {exc}\n")
+        return 2
+    if args.out:
+        if len(res.runs) == 1 and not res.extra.get("multi"):
+            res.runs[0].save(args.out, every=args.record_every, summary=res.to_json())
+        else:
+            save_many(res.runs, res.labels, args.out, res.to_json(), args.record_every)
+    if args.plot:
+        from sitl.plots import plot
+
+        plot(res, args.plot)
+    if args.json:
+        sys.stdout.write(json.dumps(res.to_json(), allow_nan=False) + "\n")
+    else:
+        _print_table(res)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
