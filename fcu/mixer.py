@@ -135,9 +135,10 @@ class QuadXMixer:
 
     def controls(self, forces: Any) -> Forces:
         """Actuator commands u in [0, 1] for rotor forces (N): F = Fmax u^2."""
-        fmax = self.fmax
-        return tuple(math.sqrt(min(fmax, max(0.0, float(f))) / fmax)
-                     for f in forces)  # type: ignore[return-value]
+        fmax, sqrt = self.fmax, math.sqrt
+        f0, f1, f2, f3 = forces
+        return (sqrt(min(fmax, max(0.0, f0)) / fmax), sqrt(min(fmax, max(0.0, f1)) / fmax),
+                sqrt(min(fmax, max(0.0, f2)) / fmax), sqrt(min(fmax, max(0.0, f3)) / fmax))
 
     def forces_from_controls(self, u: Any) -> Forces:
         """Rotor forces (N) for actuator commands u (clipped to [0, 1])."""
