@@ -97,6 +97,17 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("VEH_ARM", _R, 0.25, 1e-6, 100.0, "m", "rotor arm length"),
     ParamSpec("VEH_FMAX", _R, 5.0, 1e-6, _BIG, "N", "largest force of one rotor"),
     ParamSpec("VEH_KM", _R, 0.016, 1e-9, 10.0, "m", "yaw moment per newton of thrust"),
+    # The fcu process (fcu.loop, fcu.reference): failsafe, sticks and the flip.
+    ParamSpec("FCU_FS_MS", _I, 1000, 20, 60000, "ms",
+              "sensor stream timeout: failsafe (zero thrust) and disarm"),
+    ParamSpec("MAN_TILT_DEG", _R, 30.0, 0.0, 80.0, "deg",
+              "MANUAL_CONTROL full-stick roll and pitch"),
+    ParamSpec("MAN_YAWR_DPS", _R, 90.0, 0.0, 720.0, "deg/s",
+              "MANUAL_CONTROL full-stick yaw rate"),
+    ParamSpec("FLP_T1_S", _R, 3.0, 0.0, 3600.0, "s",
+              "flip reference: 360 deg pitch flip this long after it is selected"),
+    ParamSpec("FLP_T2_S", _R, 9.0, -1.0, 3600.0, "s",
+              "flip reference: back-flip this long after it is selected; -1: none"),
 )
 
 BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}

@@ -2,7 +2,9 @@
 
 Exit codes: 0 done; 1 the request is infeasible (no admissible design meets it, or the gains
 given to --evaluate are not a valid design beyond (3.49)); 2 bad input (one line on stderr
-naming the field and what is allowed). No file is written unless the exit code is 0.
+naming the field and what is allowed); 3 ``--upload`` did not complete: the fcu refused a
+parameter (each refusal and the fcu's reason on stderr), never answered, or could not be
+reached. No file is written unless the design succeeded.
 """
 
 from __future__ import annotations
@@ -74,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="params", choices=paramfile.FORMATS,
                    help="parameter file format: params (QGC, default), parm, yaml")
     p.add_argument("--plot", metavar="FILE.png", help="draw the thesis's figures (7.2-7.7)")
+    p.add_argument("--upload", metavar="ENDPOINT",
+                   help="upload the parameter set (what --out writes) to a running fcu: "
+                   "udpin:HOST:PORT (listen where the fcu sends, e.g. udpin:127.0.0.1:14550), "
+                   "udpout:HOST:PORT or tcp:HOST:PORT (tools/param-upload)")
     return p
 
 
@@ -294,6 +300,10 @@ def _write_outputs(args: argparse.Namespace, d: gs.Design, veh: Vehicle,
             return _fail(2, f"--out {args.out}: cannot write ({exc.strerror})")
         if not args.json:
             print(f"wrote {args.out} ({args.format}, Ts {ts_ms:g} ms)", file=sys.stderr)
+    if args.upload:
+        code = _upload(args.upload, param_values(d, veh, file_ts_ms(d)))
+        if code:
+            return code
     if args.plot:
         from tools import figures
 
@@ -304,6 +314,24 @@ def _write_outputs(args: argparse.Namespace, d: gs.Design, veh: Vehicle,
         if not args.json:
             print(f"wrote {args.plot}", file=sys.stderr)
     return 0
+
+
+def _upload(endpoint: str, values: dict[str, float]) -> int:
+    """Upload a parameter set with tools.param_upload; 0, or the exit code of the failure."""
+    from fcu.link import LinkError
+    from tools import param_upload
+
+    why = parameters.check_set(values)
+    if why:
+        return _fail(1, f"cannot upload: {why}")
+    try:
+        rep = param_upload.upload_to(endpoint, values,
+                                     log=lambda t: print(f"{PROG}: {t}", file=sys.stderr))
+    except (ValueError, LinkError) as exc:
+        return _fail(2, f"--upload {endpoint}: {exc}")
+    for line in param_upload.describe(rep):
+        print(f"{PROG}: upload to {endpoint}: {line}", file=sys.stderr)
+    return 0 if rep.ok else 3
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,231 @@
+"""fcu: the flight-control unit as a process that speaks MAVLink 2.
+
+    fcu [--udp [HOST:]PORT | --tcp HOST:PORT] [--realtime] [--params FILE]
+        [--param-store FILE | --no-param-store] [--gcs HOST:PORT] [--gcs-listen [HOST:]PORT]
+        [--no-gcs] [--telemetry-hz HZ] [--tlog FILE] [--rates state|gyro]
+        [--tick-budget-us US] [--reference hold|flip|offboard|manual]
+
+``--udp`` binds (default 127.0.0.1:14560, like PX4's -u) and serves the plant that sends to
+it; ``--tcp`` connects out to a simulator that listens (PX4-style simulators listen on TCP
+4560). Parameters: the table's defaults, then the store (``--param-store``, default
+./fcu-params.params: the last accepted set), then ``--params FILE`` (QGC .params, NAME VALUE,
+NAME,VALUE or YAML). On SIGINT or SIGTERM the loop stops, the statistics are printed on stdout
+as one JSON object, and the process exits 0. Exit 2: bad input (a parameter file that cannot be
+read or is not a valid set, an endpoint that cannot be opened), one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+from fcu import parameters, paramfile
+from fcu.link import Link, LinkError, TcpTransport, UdpTransport, parse_endpoint
+from fcu.loop import FlightLoop, LoopOptions
+from fcu.param_server import ParamStore
+from fcu.reference import RefMode
+from fcu.report import INFO, WARNING, Reporter
+from fcu.telemetry import MAX_RATE_HZ
+from fcu.tlog import TlogWriter
+
+PROG = "fcu"
+SYSTEM, COMPONENT = 1, 1
+DEFAULT_STORE = "fcu-params.params"
+
+
+class BadInput(Exception):  # noqa: N818 - a user-input condition
+    """Bad command-line input; the message is one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInput(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="The SO(3) attitude flight-control unit: robust "
+                "geometric law on MAVLink (PX4 simulator API, lockstep or real time).")
+    sim = p.add_mutually_exclusive_group()
+    sim.add_argument("--udp", metavar="[HOST:]PORT",
+                     help="bind here and serve the plant that sends to it "
+                     "(default 127.0.0.1:14560)")
+    sim.add_argument("--tcp", metavar="HOST:PORT",
+                     help="connect out to a simulator that listens (e.g. 127.0.0.1:4560)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="--tcp: keep trying to connect this long (default 30 s)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run off the wall clock at Ts instead of in lockstep")
+    p.add_argument("--params", metavar="FILE", help="parameter file to load at start")
+    store = p.add_mutually_exclusive_group()
+    store.add_argument("--param-store", metavar="FILE", default=DEFAULT_STORE,
+                       help=f"where accepted parameters persist (default ./{DEFAULT_STORE})")
+    store.add_argument("--no-param-store", action="store_true",
+                       help="do not load or persist parameters")
+    p.add_argument("--gcs", metavar="HOST:PORT", default="127.0.0.1:14550",
+                   help="ground station to send to (default 127.0.0.1:14550)")
+    p.add_argument("--gcs-listen", metavar="[HOST:]PORT", default="127.0.0.1:0",
+                   help="local address of the GCS link (default 127.0.0.1, any port); ground "
+                   "stations that send here are answered too")
+    p.add_argument("--no-gcs", action="store_true", help="no ground-station link")
+    p.add_argument("--telemetry-hz", type=float, default=10.0, metavar="HZ",
+                   help=f"attitude telemetry rate, at most {MAX_RATE_HZ:g} Hz (default 10)")
+    p.add_argument("--tlog", metavar="FILE", help="record every MAVLink frame to a .tlog")
+    p.add_argument("--rates", choices=("state", "gyro"), default="state",
+                   help="body rates from HIL_STATE_QUATERNION (default) or the HIL_SENSOR gyro")
+    p.add_argument("--tick-budget-us", type=int, default=1000, metavar="US",
+                   help="tick execution-time budget; longer ticks count as overruns")
+    p.add_argument("--spin-us", type=int, default=1000, metavar="US",
+                   help="lockstep: busy-poll the simulator socket this long before sleeping "
+                   "(default 1000; 0: always sleep in select)")
+    p.add_argument("--reference", choices=[m.name.lower() for m in RefMode], default="hold",
+                   help="reference at start (switch later with MAV_CMD_DO_SET_MODE)")
+    return p
+
+
+def load_values(args: argparse.Namespace, reporter: Reporter) -> dict[str, float]:
+    """Defaults, then the store, then --params; BadInput when --params is not valid."""
+    values = parameters.defaults()
+    if not args.no_param_store and Path(args.param_store).exists():
+        try:
+            stored = paramfile.read(args.param_store)
+            merged = values | {k: v for k, v in stored.items() if k in parameters.BY_NAME}
+            why = parameters.check_set(merged)
+            if why:
+                reporter.log(f"ignoring the parameter store {args.param_store}: {why}")
+            else:
+                values = merged
+                reporter.log(f"loaded {len(stored)} parameters from {args.param_store}")
+        except paramfile.ParamFileError as exc:
+            reporter.log(f"ignoring the parameter store: {exc}")
+    if args.params:
+        try:
+            given = paramfile.read(args.params)
+        except paramfile.ParamFileError as exc:
+            raise BadInput(str(exc)) from None
+        unknown = sorted(set(given) - set(parameters.BY_NAME))
+        if unknown:
+            raise BadInput(f"--params {args.params}: unknown parameter {unknown[0]} "
+                           f"(the fcu's parameters: {', '.join(parameters.BY_NAME)})")
+        values = values | given
+        why = parameters.check_set(values)
+        if why:
+            raise BadInput(f"--params {args.params}: {why}")
+    return values
+
+
+def open_links(args: argparse.Namespace, tlog: TlogWriter | None) -> tuple[Link, Link | None]:
+    """The simulator link and the GCS link (BadInput when one cannot be opened)."""
+    try:
+        if args.tcp:
+            ep = parse_endpoint(args.tcp, "tcp")
+            tr: Any = TcpTransport.connect(ep.host, ep.port, args.connect_timeout)
+        else:
+            ep = parse_endpoint(args.udp or "127.0.0.1:14560", "udpin")
+            tr = UdpTransport(bind=(ep.host, ep.port), learn=1)
+        sim = Link(tr, SYSTEM, COMPONENT, tlog=tlog, name="sim")
+        gcs = None
+        if not args.no_gcs:
+            dest = parse_endpoint(args.gcs, "udpout")
+            local = parse_endpoint(args.gcs_listen, "udpin")
+            gcs = Link(UdpTransport(bind=(local.host, local.port), remote=(dest.host, dest.port),
+                                    learn=4), SYSTEM, COMPONENT, tlog=tlog, name="gcs")
+    except (ValueError, LinkError) as exc:
+        raise BadInput(str(exc)) from None
+    return sim, gcs
+
+
+def _reconnector(endpoint: str, reporter: Reporter) -> Any:
+    """For --tcp: a function that tries once (briefly) to connect to the simulator again."""
+    ep = parse_endpoint(endpoint, "tcp")
+    said = False
+
+    def again() -> TcpTransport | None:
+        nonlocal said
+        if not said:
+            reporter.event(WARNING, f"the simulator closed the link: reconnecting to "
+                           f"{ep.host}:{ep.port} every second")
+            said = True
+        try:
+            tr = TcpTransport.connect(ep.host, ep.port, timeout_s=0.0)
+        except LinkError:
+            return None
+        said = False
+        return tr
+
+    return again
+
+
+def run(argv: list[str] | None = None) -> int:
+    """The command; returns the exit code."""
+    reporter = Reporter(PROG)
+    tlog: TlogWriter | None = None
+    store: ParamStore | None = None
+    try:
+        args = build_parser().parse_args(argv)
+        if not 0.0 < args.telemetry_hz <= MAX_RATE_HZ:
+            raise BadInput(f"--telemetry-hz {args.telemetry_hz:g}: expected 0 < HZ <= "
+                           f"{MAX_RATE_HZ:g}")
+        if args.tick_budget_us <= 0:
+            raise BadInput("--tick-budget-us must be positive")
+        values = load_values(args, reporter)
+        if not args.no_param_store:
+            store = ParamStore(args.param_store)
+            if args.params:
+                store.save(values)
+        try:
+            tlog = TlogWriter(args.tlog) if args.tlog else None
+        except OSError as exc:
+            raise BadInput(f"--tlog {args.tlog}: cannot write ({exc.strerror})") from None
+        sim, gcs = open_links(args, tlog)
+    except BadInput as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        reporter.close()
+        if store is not None:
+            store.close()
+        return 2
+    opts = LoopOptions(realtime=args.realtime, rates_from=args.rates,
+                       telemetry_hz=args.telemetry_hz, tick_budget_us=args.tick_budget_us,
+                       spin_s=max(0, args.spin_us) * 1e-6)
+    loop = FlightLoop(sim, gcs, values, opts, reporter, store,
+                      reconnect=_reconnector(args.tcp, reporter) if args.tcp else None)
+    loop.refs.select(int(RefMode[args.reference.upper()]), values)
+
+    def stop(signum: int, frame: Any) -> None:
+        loop.running = False
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    where = f"tcp:{args.tcp}" if args.tcp else f"udpin:{args.udp or '127.0.0.1:14560'}"
+    gcs_where = (f"GCS -> {args.gcs} (local port {gcs.transport.local_port})"
+                 if gcs is not None else "no GCS link")
+    reporter.event(INFO, f"fcu up: {'real time' if args.realtime else 'lockstep'} on {where}, "
+                   f"{gcs_where}, Ts {loop.cfg.ts_us / 1e3:g} ms")
+    warn = loop.cfg.ts_warning()
+    if warn:
+        reporter.event(WARNING, warn)
+    try:
+        summary = loop.run()
+    finally:
+        sim.close()
+        if gcs is not None:
+            gcs.close()
+        if store is not None:
+            store.close()
+        if tlog is not None:
+            tlog.close()
+    if tlog is not None:
+        summary["tlog"] = {"path": str(tlog.path), "records": tlog.records,
+                           "dropped": tlog.dropped}
+    reporter.log("stopped")
+    reporter.close()
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    sys.exit(run(argv))

@@ -1,0 +1,689 @@
+"""The plant behind the lockstep contract (DESIGN.md): our SITL flown by an fcu over MAVLink.
+
+One run (``LinkSession.run(spec)``, the same signature as ``sitl.runner.run``) steps the same
+plant, navigation, disturbance and IMU models as the in-process runner, with the controller
+replaced by the link. At every sensor time t (the sensor period, default 1 ms, a whole number
+of plant steps):
+
+1. if t reaches the next multiple of the run's Ts (fcu.sampling.ZeroOrderHold, the rule the
+   fcu samples with), the navigation draws a new measurement (R_bar, Omega_bar) of the true
+   state; it is held in between. So the fcu samples exactly the draws the in-process
+   controller does, and a run over the link reproduces the in-process run of the same seed
+   (to float32 rounding of the MAVLink fields);
+2. the plant sends HIL_STATE_QUATERNION (the navigation output) then HIL_SENSOR (id 0,
+   the synthesised IMU, fields_updated 0x1FFF), in one datagram, as system 1 component 51.
+   HIL_STATE_QUATERNION goes out when the navigation output changes (and at least every
+   20 ms of sensor time; ``state_every_sample`` sends it with every HIL_SENSOR): a held
+   output sent again tells the fcu nothing and costs a decode on each side;
+3. it waits for the HIL_ACTUATOR_CONTROLS with that time_usec, re-sending the same frames
+   after ``reply_timeout_s`` (and saying so on stderr), giving up after ``give_up_s``;
+4. controls[0..3] (u in [0, 1], F = Fmax u^2) are held over the plant steps to the next
+   sensor time (the disturbance torque is drawn per plant step, as in-process).
+
+Before streaming, the session waits for the fcu's HEARTBEAT (sending its own, type GENERIC,
+autopilot INVALID, every 0.5 s), uploads the run's parameter set (gains, Ts, law, design
+problem, vehicle, flip timing; tools.param_upload over the same link), selects the fcu
+reference that matches the run's (HOLD or FLIP, MAV_CMD_DO_SET_MODE) and arms it
+(MAV_CMD_COMPONENT_ARM_DISARM); after the run it disarms. Successive runs of one session
+continue the sensor clock (each starts on a multiple of its Ts), since an fcu refuses time
+that goes backwards. The result is a ``sitl.runner.RunResult`` with the runner's summary:
+the true errors are the plant's; the per-update records use what the plant knows (the
+measurement, the controls the fcu answered, the wrench they produce; "saturated" means a
+control at 0 or 1).
+
+Not over the link: the altitude-hold PID (it needs the true height; the fcu commands hover
+thrust) and references the fcu has no mode for (Euler steps, stick scripts).
+
+Entry points for the sitl CLI: ``open_session(...)``, ``run_udp(...)``,
+``run_tcp_listen(...)``, ``run_scenario(...)``, ``spawn_fcu``/``stop_fcu``; from the shell,
+``python -m sitl.bridge (--udp HOST:PORT | --tcp-listen [HOST:]PORT | --spawn-fcu) SCENARIO
+[sitl run options]`` (``--spawn-fcu``: starts an fcu on a free port, flies, stops it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcu import parameters
+from fcu.control import RobustBounds, attitude_errors
+from fcu.link import Link, LinkError, open_link, parse_endpoint
+from fcu.quat import mat_to_quat
+from fcu.reference import RefMode
+from fcu.sampling import ZeroOrderHold
+from fcu.tlog import TlogWriter
+from fcu.vec import ZERO, Vec3
+from sitl import runner
+from sitl.disturbance import Disturbance
+from sitl.metrics import Outcome
+from sitl.navigation import Imu, Navigation
+from sitl.plant import Plant, PlantConfig, quat_to_mat
+from sitl.references import AttitudeHold, PitchFlips
+from sitl.runner import RunError, RunResult, RunSpec
+from tools import param_upload
+
+SYSTEM, COMPONENT = 1, 51
+ID_ACT = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+ID_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+HOME = (-34.6176, -58.3683, 25.0)  # lat, lon (deg), alt (m): FIUBA, Buenos Aires
+EARTH_R = 6_378_137.0  # m
+G0 = 9.80665
+STATE_KEEPALIVE_US = 20_000  # HIL_STATE_QUATERNION at least this often (sensor time)
+Log = Callable[[str], None]
+
+
+class BridgeError(RuntimeError):
+    """The link run cannot go on (no fcu, refused set-up, no answers); one line."""
+
+
+class Stopped(Exception):  # noqa: N818 - a request, not an error
+    """SIGINT or SIGTERM asked the session to stop."""
+
+
+@dataclass
+class BridgeOptions:
+    """How the plant talks to the fcu (times in seconds)."""
+
+    sensor_rate_hz: float = 1000.0
+    reply_timeout_s: float = 0.5
+    give_up_s: float = 30.0
+    handshake_timeout_s: float = 30.0
+    configure: bool = True  # upload the run's parameters and select the reference
+    arm: bool = True
+    spin_s: float = 0.001
+    state_every_sample: bool = False  # else HIL_STATE_QUATERNION when the navigation updates
+    log: Log = field(default=lambda text: print(f"sitl: {text}", file=sys.stderr, flush=True))
+
+
+@dataclass
+class BridgeStats:
+    """Link-level counters of a session."""
+
+    sensor_messages: int = 0
+    resends: int = 0
+    stale_replies: int = 0  # replies for an earlier time_usec (after a re-send)
+    bad_replies: int = 0  # non-finite controls (the last good ones were kept)
+    disarmed_replies: int = 0
+    wall_link_s: float = 0.0
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (``install``) or by a caller; checked by the session."""
+
+    def __init__(self) -> None:
+        self.set = False
+
+    def install(self) -> None:
+        def handler(signum: int, frame: Any) -> None:
+            self.set = True
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+
+# --------------------------------------------------------------------------------------------
+# What the fcu must fly for a run
+# --------------------------------------------------------------------------------------------
+
+def fcu_mode_for(spec: RunSpec) -> tuple[RefMode, dict[str, float]]:
+    """The fcu reference mode that flies spec.reference, and the parameters it needs
+    (BridgeError for references the fcu cannot fly)."""
+    ref = spec.reference
+    if isinstance(ref, AttitudeHold) and all(
+            abs(a - b) < 1e-12 for a, b in zip(ref.Rd, (1, 0, 0, 0, 1, 0, 0, 0, 1),
+                                               strict=True)):
+        return RefMode.HOLD, {}
+    if isinstance(ref, PitchFlips):
+        ms = sorted(ref.manoeuvres, key=lambda m: m.start_s)
+        ok = (1 <= len(ms) <= 2 and abs(ms[0].angle - 2 * math.pi) < 1e-9
+              and (len(ms) == 1 or abs(ms[1].angle + 2 * math.pi) < 1e-9)
+              and len({(m.dOmegad_max, m.Omegad_max) for m in ms}) == 1)
+        if ok:
+            m0 = ms[0]
+            wd = math.degrees(m0.Omegad_max) if math.isfinite(m0.Omegad_max) else 1e5
+            return RefMode.FLIP, {"FLP_T1_S": m0.start_s,
+                                  "FLP_T2_S": ms[1].start_s if len(ms) == 2 else -1.0,
+                                  "ATT_DWDMAX_DPS2": math.degrees(m0.dOmegad_max),
+                                  "ATT_WDMAX_DPS": wd}
+    raise BridgeError(f"reference {ref.describe().get('kind')!r}: the fcu has no mode that "
+                      "flies it (over the link: attitude hold at Rd = I, or a flip and "
+                      "back-flip of 360 deg)")
+
+
+def check_flyable(spec: RunSpec) -> None:
+    """BridgeError unless the fcu can fly spec as the in-process runner does."""
+    if spec.altitude_hold:
+        raise BridgeError("the altitude-hold PID runs in-process only (it needs the true "
+                          "height); over the link the fcu commands hover thrust")
+    fcu_mode_for(spec)
+
+
+def params_for(spec: RunSpec) -> dict[str, float]:
+    """The fcu parameters that make it fly spec as the in-process runner does (gains, Ts,
+    law, design problem, vehicle, flip timing); the fcu's own settings (failsafe timeout,
+    stick scales) are left as they are."""
+    p, veh = spec.problem, spec.vehicle
+    J = veh.J
+    v: dict[str, float] = {}
+    v.update({
+        "ATT_KR": spec.gains.kR, "ATT_KW": spec.gains.kW, "ATT_C": spec.gains.c,
+        "ATT_TS_MS": spec.ts_us / 1e3, "ATT_ROBUST": 1.0 if spec.law == "robust" else 0.0,
+        "ATT_MODE": float(parameters.MODE_CODES.get(p.mode.name, 1)),
+        "ATT_READING": float(parameters.READING_CODES[p.conventions.name]),
+        "ATT_WMAX_DPS": math.degrees(p.mode.Omega_max),
+        "ATT_WDMAX_DPS": math.degrees(p.mode.Omegad_max),
+        "ATT_DWDMAX_DPS2": math.degrees(p.mode.dOmegad_max),
+        "ATT_DELTA_R": -1.0 if p.delta_r is None else p.delta_r,
+        "NAV_KAPPA_DEG": math.degrees(p.kappa_max), "NAV_CHI_DPS": math.degrees(p.chi_max),
+        "VEH_JXX": J[0, 0], "VEH_JYY": J[1, 1], "VEH_JZZ": J[2, 2],
+        "VEH_JXY": J[0, 1], "VEH_JXZ": J[0, 2], "VEH_JYZ": J[1, 2],
+        "VEH_LAM_MIN": p.lambda_min, "VEH_LAM_MAX": p.lambda_max,
+        "VEH_MASS": veh.mass_kg, "VEH_ARM": veh.arm_m, "VEH_FMAX": veh.fmax_n,
+        "VEH_KM": veh.km_m,
+    })
+    _, extra = fcu_mode_for(spec)
+    for k, x in extra.items():
+        if k in ("ATT_DWDMAX_DPS2", "ATT_WDMAX_DPS") and abs(x - v[k]) > 1e-9 * max(1.0, x):
+            raise BridgeError(f"the flip's limits differ from the design problem's ({k} "
+                              f"{x:g} vs {v[k]:g}): the fcu flies the flip at the mode's")
+        v[k] = x
+    return {k: float(x) for k, x in v.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# Messages
+# --------------------------------------------------------------------------------------------
+
+def _i16(x: float) -> int:
+    return int(max(-32767, min(32767, round(x))))
+
+
+def state_message(t_us: int, R_bar: Any, Omega_bar: Vec3, p: Vec3, v: Vec3,
+                  f_body: Vec3) -> Any:
+    """HIL_STATE_QUATERNION: measured attitude and rate, position from home (flat earth),
+    velocity (cm/s), specific force (mG)."""
+    q = mat_to_quat(R_bar)
+    lat = HOME[0] + math.degrees(p[0] / EARTH_R)
+    lon = HOME[1] + math.degrees(p[1] / (EARTH_R * math.cos(math.radians(HOME[0]))))
+    alt_mm = int(round((HOME[2] - p[2]) * 1000.0))
+    k = 1000.0 / G0
+    spd = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) * 100.0
+    return mavlink.MAVLink_hil_state_quaternion_message(
+        t_us, q, Omega_bar[0], Omega_bar[1], Omega_bar[2], int(round(lat * 1e7)),
+        int(round(lon * 1e7)), alt_mm, _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
+        int(min(65535, spd)), int(min(65535, spd)), _i16(f_body[0] * k), _i16(f_body[1] * k),
+        _i16(f_body[2] * k))
+
+
+def heartbeat() -> Any:
+    """The plant's HEARTBEAT: type GENERIC, autopilot INVALID (DESIGN.md)."""
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GENERIC,
+                                             mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+
+
+def _next_multiple(t: int, step: int) -> int:
+    return -(-t // step) * step
+
+
+# --------------------------------------------------------------------------------------------
+# The session
+# --------------------------------------------------------------------------------------------
+
+class LinkSession:
+    """One link to one fcu: handshake, set-up, runs, disarm."""
+
+    def __init__(self, link: Link, options: BridgeOptions | None = None,
+                 stop: StopFlag | None = None, tlog: TlogWriter | None = None) -> None:
+        self.link = link
+        self.tlog = tlog
+        self._last_ts_us = 1
+        self.opt = options or BridgeOptions()
+        self.stop = stop or StopFlag()
+        self.stats = BridgeStats()
+        self.fcu: tuple[int, int] | None = None
+        self.t_next_us = 0  # the sensor clock continues across runs
+        rate = self.opt.sensor_rate_hz
+        if not (math.isfinite(rate) and 0.0 < rate <= 1e6):
+            raise RunError(f"sensor rate {rate!r} Hz: expected 0 < rate <= 1e6")
+        self.sensor_us = round(1e6 / rate)
+        if abs(1e6 / rate - self.sensor_us) > 1e-6:
+            raise RunError(f"sensor rate {rate:g} Hz is not a whole number of microseconds")
+
+    # -- set-up ---------------------------------------------------------------------------
+
+    def _check_stop(self) -> None:
+        if self.stop.set:
+            raise Stopped()
+
+    def handshake(self) -> tuple[int, int]:
+        """Wait for the fcu's HEARTBEAT (sending ours every 0.5 s); its (system, component)."""
+        if self.fcu is not None:
+            return self.fcu
+        end = time.monotonic() + self.opt.handshake_timeout_s
+        self.opt.log(f"waiting for the fcu's HEARTBEAT on {self.link.name}")
+        next_hb = 0.0
+        while time.monotonic() < end:
+            self._check_stop()
+            if time.monotonic() >= next_hb:
+                self.link.send(heartbeat())
+                next_hb = time.monotonic() + 0.5
+            for m in self.link.poll(0.1, 0.0):
+                if m._header.msgId == ID_HEARTBEAT and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+                    self.fcu = (m.get_srcSystem(), m.get_srcComponent())
+                    self.opt.log(f"fcu {self.fcu[0]}/{self.fcu[1]} is there")
+                    return self.fcu
+        raise BridgeError(f"no fcu HEARTBEAT within {self.opt.handshake_timeout_s:g} s")
+
+    def command(self, cmd: int, *params: float, tries: int = 10, stoppable: bool = True
+                ) -> int:
+        """COMMAND_LONG to the fcu; the COMMAND_ACK result (BridgeError without one)."""
+        ts, tc = self.handshake()
+        p = list(params) + [0.0] * (7 - len(params))
+        for confirmation in range(tries):
+            if stoppable:
+                self._check_stop()
+            self.link.send(mavlink.MAVLink_command_long_message(ts, tc, cmd, confirmation, *p))
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                for m in self.link.poll(0.05, 0.0):
+                    if m._header.msgId == ID_ACK and m.command == cmd:
+                        return int(m.result)
+        raise BridgeError(f"no COMMAND_ACK for command {cmd} after {tries} tries")
+
+    def configure(self, spec: RunSpec) -> None:
+        """Upload spec's parameters, select its reference and arm (as the options say)."""
+        mode, _ = fcu_mode_for(spec)
+        if self.opt.configure:
+            values = params_for(spec)
+            rep = param_upload.upload(self.link, values, self.handshake(),
+                                      heartbeat_timeout_s=self.opt.handshake_timeout_s)
+            if not rep.ok:
+                raise BridgeError("the fcu refused the run's parameters: "
+                                  + "; ".join(param_upload.describe(rep)))
+            r = self.command(mavlink.MAV_CMD_DO_SET_MODE,
+                             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode))
+            if r != mavlink.MAV_RESULT_ACCEPTED:
+                raise BridgeError(f"the fcu refused reference {mode.name} (result {r})")
+        if self.opt.arm:
+            r = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if r != mavlink.MAV_RESULT_ACCEPTED:
+                raise BridgeError(f"the fcu refused to arm (result {r})")
+
+    def disarm(self) -> None:
+        """Disarm the fcu (best effort)."""
+        if self.fcu is None or not self.opt.arm:
+            return
+        try:
+            self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, tries=3, stoppable=False)
+        except BridgeError:
+            self.opt.log("the fcu did not acknowledge the disarm")
+
+    # -- the lockstep exchange ------------------------------------------------------------
+
+    def _exchange(self, frames: list[bytes], t: int) -> Any:
+        """Send a sample's frames and wait for its HIL_ACTUATOR_CONTROLS (re-sending)."""
+        link = self.link
+        link.resend(frames)
+        clock = time.perf_counter
+        start = clock()
+        deadline = start + self.opt.reply_timeout_s
+        spin = self.opt.spin_s
+        while True:
+            for m in link.poll(max(0.0, deadline - clock()), spin):
+                if m._header.msgId == ID_ACT:
+                    if m.time_usec == t:
+                        return m
+                    self.stats.stale_replies += 1
+            if self.stop.set:
+                raise Stopped()
+            now = clock()
+            if now >= deadline:
+                if now - start > self.opt.give_up_s:
+                    raise BridgeError(f"no HIL_ACTUATOR_CONTROLS for time_usec {t} in "
+                                      f"{self.opt.give_up_s:g} s: giving up")
+                self.stats.resends += 1
+                self.opt.log(f"no HIL_ACTUATOR_CONTROLS for time_usec {t} after "
+                             f"{self.opt.reply_timeout_s:g} s: re-sending "
+                             f"(re-send {self.stats.resends})")
+                link.resend(frames)
+                deadline = now + self.opt.reply_timeout_s
+
+    def check(self, spec: RunSpec) -> None:
+        """Raise (RunError, BridgeError) unless this session can fly spec."""
+        spec.validate()
+        check_flyable(spec)
+        h_us = spec.plant_step_us
+        if self.sensor_us % h_us:
+            raise RunError(f"sensor period {self.sensor_us} us is not a whole number of plant "
+                           f"steps ({h_us} us)")
+
+    def run(self, spec: RunSpec, progress: Callable[[int, int], None] | None = None
+            ) -> RunResult:
+        """Fly one run over the link (set-up included); a RunResult like runner.run's."""
+        self.check(spec)
+        self.configure(spec)
+        try:
+            return self._fly(spec, progress)
+        finally:
+            self.disarm()
+
+    def _fly(self, spec: RunSpec, progress: Callable[[int, int], None] | None) -> RunResult:
+        gc.collect()
+        gc.freeze()  # no full collections of the long-lived objects during the run
+        wall0 = time.perf_counter()
+        veh = spec.vehicle
+        cfg = PlantConfig.from_vehicle(veh, attitude_only=spec.attitude_only)
+        try:
+            cfg.check_can_lift()
+        except ValueError as exc:
+            raise RunError(str(exc)) from None
+        plant = Plant(cfg, spec.plant_step_us)
+        bounds = RobustBounds.for_design(spec.gains, spec.problem)
+        nav = Navigation(spec.nav, spec.problem.kappa_max, spec.problem.chi_max, spec.seed)
+        dist = Disturbance(spec.disturbance, bounds.deltaR, spec.seed)
+        imu = Imu(seed=spec.seed, g=cfg.g)
+        ref = spec.reference
+        zoh = ZeroOrderHold(spec.ts_us)
+        h_us, s_us = spec.plant_step_us, self.sensor_us
+        per = s_us // h_us
+        n_steps = spec.duration_us // h_us
+        n_samples = -(-n_steps // per)
+        # Start on a multiple of this run's Ts and of the last one's, so that the fcu's
+        # zero-order hold (which keeps its grid until Ts changes) updates at the first sample.
+        base = _next_multiple(self.t_next_us, math.lcm(spec.ts_us, s_us, self._last_ts_us))
+        self._last_ts_us = spec.ts_us
+        s = plant.initial_state(spec.R0, spec.Omega0, spec.p0)
+        states = [s]
+        ticks: list[tuple[Any, ...]] = []
+        imu_rec: list[tuple[Any, ...]] = []
+        dist_rec: list[Vec3] = []
+        no_dist = spec.disturbance == "none"
+        dM: Vec3 = ZERO
+        u: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        F_cmd = plant.forces_from_controls(u)
+        meas = None
+        stopped: Outcome | None = None
+        stop_reason = ""
+        spin2 = spec.spin_limit ** 2
+        step, f_from_u, isfinite = plant.step_fn, plant.forces_from_controls, math.isfinite
+        chunk = max(1, n_samples // 200)
+        pack = self.link.pack
+        every_state = self.opt.state_every_sample
+        t_state = -STATE_KEEPALIVE_US
+        st = self.stats
+        k = 0
+        try:
+            for j in range(n_samples):  # bounded by the run's duration
+                t = j * s_us
+                R = quat_to_mat(s.q)
+                Om = s.Omega
+                if not (isfinite(sum(R)) and isfinite(Om[0] + Om[1] + Om[2])):
+                    stopped, stop_reason = Outcome.NAN, f"non-finite state at t = {t / 1e6:g} s"
+                    break
+                if Om[0] * Om[0] + Om[1] * Om[1] + Om[2] * Om[2] > spin2:
+                    stopped = Outcome.DIVERGED
+                    stop_reason = (f"|Omega| above the spin limit {math.degrees(spec.spin_limit):g}"
+                                   f" deg/s at t = {t / 1e6:g} s")
+                    break
+                update = zoh.due(t)
+                if update or meas is None:
+                    meas = nav.measure(R, Om)
+                acc = plant.acceleration(s)
+                sample = imu.sample(base + t, s, acc)
+                sensor = pack(mavlink.MAVLink_hil_sensor_message(*sample))
+                if update or every_state or t - t_state >= STATE_KEEPALIVE_US:
+                    t_state = t
+                    frames = [pack(state_message(base + t, meas.R_bar, meas.Omega_bar, s.p,
+                                                 s.v, (sample.xacc, sample.yacc, sample.zacc))),
+                              sensor]
+                else:
+                    frames = [sensor]
+                st.sensor_messages += 1
+                reply = self._exchange(frames, base + t)
+                c = reply.controls
+                new = (c[0], c[1], c[2], c[3])
+                if isfinite(new[0] + new[1] + new[2] + new[3]):
+                    u = new
+                else:
+                    st.bad_replies += 1
+                if not reply.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                    st.disarmed_replies += 1
+                    if st.disarmed_replies == 1:
+                        self.opt.log(f"the fcu answers disarmed (t = {t / 1e6:g} s)")
+                F_cmd = f_from_u(u)
+                if update:
+                    cmd = ref.at(t)
+                    e = attitude_errors(meas.R_bar, meas.Omega_bar, cmd)
+                    T, M = plant.wrench(F_cmd)
+                    sat = any(x <= 0.0 or x >= 1.0 for x in u)
+                    ticks.append((t, R, Om, meas, e.eR, e.eW, e.Psi, M, F_cmd, u, T, cmd.Rd,
+                                  sat, F_cmd))
+                    imu_rec.append(sample)
+                for _ in range(per):
+                    if k >= n_steps:
+                        break
+                    if not no_dist:
+                        dM = dist.at(k * h_us)
+                        dist_rec.append(dM)
+                    s = step(s, F_cmd, dM)
+                    states.append(s)
+                    k += 1
+                if progress is not None and j % chunk == 0:
+                    progress(k, n_steps)
+        except Stopped:
+            stop_reason = f"stopped by a signal at t = {k * h_us / 1e6:g} s"
+            self.opt.log(stop_reason)
+        finally:
+            self.t_next_us = base + (n_samples + 1) * s_us
+            st.wall_link_s += time.perf_counter() - wall0
+        if progress is not None:
+            progress(n_steps, n_steps)
+        wall = time.perf_counter() - wall0
+        arrays = runner._arrays(states, dist_rec, ticks, imu_rec if spec.imu else [], h_us,
+                                spec.attitude_only)
+        res = runner._finish(spec, arrays, bounds, stopped, stop_reason, wall)
+        res.summary["link"] = {"sensor_rate_hz": 1e6 / s_us, "time_offset_us": base,
+                               **vars(self.stats)}
+        notes = list(res.summary.get("notes", []))
+        notes.append("flown over MAVLink by an fcu process (lockstep); the navigation draws "
+                     "at the controller's sample times, as in-process")
+        res.summary["notes"] = notes
+        return res
+
+    def close(self) -> None:
+        """Close the link and the tlog."""
+        self.link.close()
+        if self.tlog is not None:
+            self.tlog.close()
+            self.tlog = None
+
+
+# --------------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------------
+
+def open_session(udp: str | None = None, tcp_listen: str | None = None,
+                 options: BridgeOptions | None = None, tlog: str | None = None,
+                 stop: StopFlag | None = None, accept_timeout_s: float = 60.0) -> LinkSession:
+    """A session over ``udp`` ([HOST:]PORT of an fcu bound there; we send to it) or
+    ``tcp_listen`` ([HOST:]PORT to listen on for the fcu to connect, PX4 style)."""
+    opt = options or BridgeOptions()
+    writer = TlogWriter(tlog) if tlog else None
+    try:
+        if udp is not None:
+            ep = parse_endpoint(udp, "udpout")
+            ep = ep if ep.kind == "udpout" else parse_endpoint(f"udpout:{ep.host}:{ep.port}")
+        elif tcp_listen is not None:
+            ep = parse_endpoint(tcp_listen, "tcpin")
+            opt.log(f"listening for the fcu on TCP {ep.host}:{ep.port}")
+        else:
+            raise ValueError("give udp=[HOST:]PORT or tcp_listen=[HOST:]PORT")
+        link = open_link(ep, SYSTEM, COMPONENT, tlog=writer, name=str(ep),
+                         accept_timeout_s=accept_timeout_s)
+    except (ValueError, LinkError):
+        if writer is not None:
+            writer.close()
+        raise
+    return LinkSession(link, opt, stop, writer)
+
+
+def run_specs(sess: LinkSession, specs: Sequence[RunSpec],
+              progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
+    """Fly specs one after the other over one session."""
+    return [sess.run(spec, progress) for spec in specs]
+
+
+def run_udp(specs: Sequence[RunSpec], host: str = "127.0.0.1", port: int = 14560,
+            options: BridgeOptions | None = None, tlog: str | None = None,
+            stop: StopFlag | None = None) -> list[RunResult]:
+    """Fly specs with an fcu bound at host:port (``fcu --udp HOST:PORT``)."""
+    sess = open_session(udp=f"{host}:{port}", options=options, tlog=tlog, stop=stop)
+    try:
+        return run_specs(sess, specs)
+    finally:
+        sess.close()
+
+
+def run_tcp_listen(specs: Sequence[RunSpec], port: int = 4560, host: str = "127.0.0.1",
+                   options: BridgeOptions | None = None, tlog: str | None = None,
+                   stop: StopFlag | None = None, accept_timeout_s: float = 60.0
+                   ) -> list[RunResult]:
+    """Listen on host:port for an fcu (``fcu --tcp HOST:PORT``) and fly specs with it."""
+    sess = open_session(tcp_listen=f"{host}:{port}", options=options, tlog=tlog, stop=stop,
+                        accept_timeout_s=accept_timeout_s)
+    try:
+        return run_specs(sess, specs)
+    finally:
+        sess.close()
+
+
+def run_scenario(sc: Any, opts: Any, sess: LinkSession) -> Any:
+    """A sitl scenario (sitl.scenarios.Scenario with its Options) over a session: the same
+    ScenarioResult (and JSON summary) as ``Scenario.run``."""
+    from sitl.scenarios import ScenarioResult
+
+    specs, labels, notes, extra = sc.build(opts, sc)
+    for spec in specs:  # every check before the first flight
+        sess.check(spec)
+    return ScenarioResult(sc.name, run_specs(sess, specs), labels, notes, extra)
+
+
+def spawn_fcu(port: int, *extra: str) -> subprocess.Popen[str]:
+    """Start ``python -m fcu --udp 127.0.0.1:PORT --no-param-store ...`` (its statistics on
+    its stdout, its log on our stderr); stop it with ``stop_fcu``."""
+    return subprocess.Popen([sys.executable, "-m", "fcu", "--udp", f"127.0.0.1:{port}",
+                             "--no-param-store", *extra], stdout=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+
+
+def stop_fcu(proc: subprocess.Popen[str], timeout_s: float = 15.0) -> dict[str, Any]:
+    """SIGINT the fcu, reap it, and return the statistics it printed ({} if none)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    lines = [ln for ln in (out or "").splitlines() if ln.startswith("{")]
+    return json.loads(lines[-1]) if lines else {}
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m sitl.bridge (--udp [HOST:]PORT | --tcp-listen [HOST:]PORT)
+    [--sensor-rate-hz HZ] [--tlog FILE] [--no-configure] [--no-arm] SCENARIO [sitl run
+    options]``: one JSON object on stdout (--json) as ``sitl run`` prints."""
+    from sitl import cli
+    from sitl.scenarios import ScenarioError
+
+    p = argparse.ArgumentParser(prog="python -m sitl.bridge", add_help=True)
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--udp", metavar="[HOST:]PORT", help="send to an fcu bound there")
+    g.add_argument("--tcp-listen", metavar="[HOST:]PORT", help="listen for the fcu")
+    g.add_argument("--spawn-fcu", action="store_true",
+                   help="start an fcu process on a free UDP port of 127.0.0.1, fly with it, "
+                   "stop it (its statistics under 'fcu' in the JSON)")
+    p.add_argument("--sensor-rate-hz", type=float, default=1000.0)
+    p.add_argument("--reply-timeout", type=float, default=0.5, metavar="S")
+    p.add_argument("--tlog", metavar="FILE")
+    p.add_argument("--spin-us", type=int, default=1000, metavar="US",
+                   help="busy-poll for the reply this long before sleeping (default 1000)")
+    p.add_argument("--state-every-sample", action="store_true",
+                   help="send HIL_STATE_QUATERNION with every HIL_SENSOR")
+    p.add_argument("--no-configure", action="store_true",
+                   help="fly the fcu's own parameters and reference (no upload, no mode)")
+    p.add_argument("--no-arm", action="store_true", help="do not arm the fcu")
+    args, rest = p.parse_known_args(argv)
+    stop = StopFlag()
+    stop.install()
+    try:
+        cargs = cli.build_parser().parse_args(["run", *rest])
+        sc, opts = cli.prepare(cargs)
+        for spec in sc.build(opts, sc)[0]:
+            spec.validate()
+            check_flyable(spec)
+        opt = BridgeOptions(sensor_rate_hz=args.sensor_rate_hz,
+                            reply_timeout_s=args.reply_timeout,
+                            configure=not args.no_configure, arm=not args.no_arm,
+                            spin_s=max(0, args.spin_us) * 1e-6,
+                            state_every_sample=args.state_every_sample)
+        fcu_proc = None
+        if args.spawn_fcu:
+            args.udp = f"127.0.0.1:{_free_udp_port()}"
+            fcu_proc = spawn_fcu(int(args.udp.rsplit(":", 1)[1]))
+        sess = open_session(udp=args.udp, tcp_listen=args.tcp_listen, options=opt,
+                            tlog=args.tlog, stop=stop)
+    except (ValueError, LinkError, RunError, ScenarioError, BridgeError,
+            getattr(cli, "CliError", ValueError)) as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 2
+    fcu_stats: dict[str, Any] = {}
+    try:
+        res = run_scenario(sc, opts, sess)
+    except (BridgeError, RunError) as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 1
+    except Stopped:
+        print("sitl: stopped", file=sys.stderr)
+        return 130
+    finally:
+        sess.close()
+        if fcu_proc is not None:
+            fcu_stats = stop_fcu(fcu_proc)
+    if cargs.plot:
+        from sitl.plots import plot
+
+        plot(res, cargs.plot)
+    out = res.to_json()
+    if fcu_stats:
+        out["fcu"] = fcu_stats
+    print(json.dumps(out, allow_nan=False) if cargs.json else
+          f"{res.scenario} over MAVLink: " + ", ".join(
+              f"{r.summary['outcome']}, final eR {r.summary['final_eR_deg']:.3f} deg, eW "
+              f"{r.summary['final_eW_dps']:.3f} deg/s, {r.summary['sim_seconds']:g} s in "
+              f"{r.summary['wall_seconds']:.2f} s" for r in res.runs))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
