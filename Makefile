@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo design test lint bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,8 +13,14 @@ $(BIN)/.installed: pyproject.toml
 
 install: $(BIN)/.installed
 
-## demo: install, then the main job (a design printed, its parameter file and figure written)
+## demo: install, then the main job: an fcu process and the SITL plant in lockstep over UDP
+## on 127.0.0.1 fly the thesis's stabilisation (7.6.1); summary printed, figure written
 demo: install
+	mkdir -p out
+	$(BIN)/sitl run stabilize --spawn-fcu --plot out/stabilize-link.png
+
+## design: a gain design printed, its parameter file and its figures written
+design: install
 	mkdir -p out
 	$(BIN)/design-gains --mode acrobatic --ts-ms 10 --out out/acrobatic-10ms.params \
 	    --plot out/design-acrobatic-10ms.png
@@ -29,6 +35,8 @@ lint: install
 
 bench: install
 	$(BIN)/python benchmarks/bench_design.py
+	$(BIN)/python benchmarks/bench_sitl.py
+	$(BIN)/python benchmarks/bench_link.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis

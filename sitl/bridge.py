@@ -491,9 +491,9 @@ class LinkSession:
         if progress is not None:
             progress(n_steps, n_steps)
         wall = time.perf_counter() - wall0
-        arrays = runner._arrays(states, dist_rec, ticks, imu_rec if spec.imu else [], h_us,
+        arrays = runner.record_arrays(states, dist_rec, ticks, imu_rec if spec.imu else [], h_us,
                                 spec.attitude_only)
-        res = runner._finish(spec, arrays, bounds, stopped, stop_reason, wall)
+        res = runner.finish_run(spec, arrays, bounds, stopped, stop_reason, wall)
         res.summary["link"] = {"sensor_rate_hz": 1e6 / s_us, "time_offset_us": base,
                                **vars(self.stats)}
         notes = list(res.summary.get("notes", []))
@@ -609,80 +609,70 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m sitl.bridge (--udp [HOST:]PORT | --tcp-listen [HOST:]PORT)
-    [--sensor-rate-hz HZ] [--tlog FILE] [--no-configure] [--no-arm] SCENARIO [sitl run
-    options]``: one JSON object on stdout (--json) as ``sitl run`` prints."""
-    from sitl import cli
-    from sitl.scenarios import ScenarioError
+def fly_scenario(args: argparse.Namespace, sc: Any, opts: Any, run_all: Any) -> Any:
+    """``sitl run ... --udp/--tcp-listen/--spawn-fcu``: fly a scenario over MAVLink.
 
-    p = argparse.ArgumentParser(prog="python -m sitl.bridge", add_help=True)
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--udp", metavar="[HOST:]PORT", help="send to an fcu bound there")
-    g.add_argument("--tcp-listen", metavar="[HOST:]PORT", help="listen for the fcu")
-    g.add_argument("--spawn-fcu", action="store_true",
-                   help="start an fcu process on a free UDP port of 127.0.0.1, fly with it, "
-                   "stop it (its statistics under 'fcu' in the JSON)")
-    p.add_argument("--sensor-rate-hz", type=float, default=1000.0)
-    p.add_argument("--reply-timeout", type=float, default=0.5, metavar="S")
-    p.add_argument("--tlog", metavar="FILE")
-    p.add_argument("--spin-us", type=int, default=1000, metavar="US",
-                   help="busy-poll for the reply this long before sleeping (default 1000)")
-    p.add_argument("--state-every-sample", action="store_true",
-                   help="send HIL_STATE_QUATERNION with every HIL_SENSOR")
-    p.add_argument("--no-configure", action="store_true",
-                   help="fly the fcu's own parameters and reference (no upload, no mode)")
-    p.add_argument("--no-arm", action="store_true", help="do not arm the fcu")
-    args, rest = p.parse_known_args(argv)
+    ``args`` are the parsed ``sitl run`` flags, ``sc``/``opts`` what ``sitl.cli.prepare``
+    made of them, ``run_all(name, specs, labels, run_fn)`` runs specs one by one (with a
+    progress bar on a terminal). Returns the ScenarioResult; the fcu's statistics (with
+    --spawn-fcu) go under 'fcu' in its JSON. Raises BridgeError, Stopped, LinkError,
+    ValueError (see ``exit_code``)."""
+    from sitl.scenarios import ScenarioResult
+
+    specs, labels, notes, extra = sc.build(opts, sc)
+    for spec in specs:  # every check before the first flight: bad input, exit 2
+        spec.validate()
+        try:
+            check_flyable(spec)
+        except BridgeError as exc:
+            raise RunError(f"cannot fly {sc.name} over the link: {exc}") from None
+    opt = BridgeOptions(sensor_rate_hz=args.sensor_rate_hz, reply_timeout_s=args.reply_timeout,
+                        configure=not args.no_configure, arm=not args.no_arm,
+                        spin_s=max(0, args.spin_us) * 1e-6,
+                        state_every_sample=args.state_every_sample)
     stop = StopFlag()
     stop.install()
+    fcu_proc = None
+    udp = args.udp
+    if args.spawn_fcu:
+        port = _free_udp_port()
+        udp = f"127.0.0.1:{port}"
+        fcu_proc = spawn_fcu(port)
     try:
-        cargs = cli.build_parser().parse_args(["run", *rest])
-        sc, opts = cli.prepare(cargs)
-        for spec in sc.build(opts, sc)[0]:
-            spec.validate()
-            check_flyable(spec)
-        opt = BridgeOptions(sensor_rate_hz=args.sensor_rate_hz,
-                            reply_timeout_s=args.reply_timeout,
-                            configure=not args.no_configure, arm=not args.no_arm,
-                            spin_s=max(0, args.spin_us) * 1e-6,
-                            state_every_sample=args.state_every_sample)
-        fcu_proc = None
-        if args.spawn_fcu:
-            args.udp = f"127.0.0.1:{_free_udp_port()}"
-            fcu_proc = spawn_fcu(int(args.udp.rsplit(":", 1)[1]))
-        sess = open_session(udp=args.udp, tcp_listen=args.tcp_listen, options=opt,
-                            tlog=args.tlog, stop=stop)
-    except (ValueError, LinkError, RunError, ScenarioError, BridgeError,
-            getattr(cli, "CliError", ValueError)) as exc:
-        print(f"sitl: error: {exc}", file=sys.stderr)
-        return 2
-    fcu_stats: dict[str, Any] = {}
-    try:
-        res = run_scenario(sc, opts, sess)
-    except (BridgeError, RunError) as exc:
-        print(f"sitl: error: {exc}", file=sys.stderr)
-        return 1
-    except Stopped:
-        print("sitl: stopped", file=sys.stderr)
-        return 130
+        sess = open_session(udp=udp, tcp_listen=args.tcp_listen, options=opt, tlog=args.tlog,
+                            stop=stop)
+        try:
+            for spec in specs:
+                sess.check(spec)
+            runs = run_all(sc.name, specs, labels, sess.run)
+        finally:
+            sess.close()
     finally:
-        sess.close()
-        if fcu_proc is not None:
-            fcu_stats = stop_fcu(fcu_proc)
-    if cargs.plot:
-        from sitl.plots import plot
-
-        plot(res, cargs.plot)
-    out = res.to_json()
+        fcu_stats = stop_fcu(fcu_proc) if fcu_proc is not None else {}
+    res = ScenarioResult(sc.name, runs, labels, notes, extra)
     if fcu_stats:
-        out["fcu"] = fcu_stats
-    print(json.dumps(out, allow_nan=False) if cargs.json else
-          f"{res.scenario} over MAVLink: " + ", ".join(
-              f"{r.summary['outcome']}, final eR {r.summary['final_eR_deg']:.3f} deg, eW "
-              f"{r.summary['final_eW_dps']:.3f} deg/s, {r.summary['sim_seconds']:g} s in "
-              f"{r.summary['wall_seconds']:.2f} s" for r in res.runs))
-    return 0
+        res.extra["fcu"] = fcu_stats
+    return res
+
+
+def exit_code(exc: BaseException) -> int | None:
+    """The ``sitl`` exit code of a link failure: 2 bad endpoint or a scenario the link cannot
+    fly (found before the first flight), 1 the link failed in flight, 130 stopped by a signal;
+    None for anything else."""
+    if isinstance(exc, Stopped):
+        return 130
+    if isinstance(exc, BridgeError):
+        return 1
+    if isinstance(exc, LinkError | ValueError):
+        return 2
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m sitl.bridge ARGS`` is ``sitl run ARGS`` (kept for scripts that use it)."""
+    from sitl import cli
+
+    return cli.main(["run", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

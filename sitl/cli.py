@@ -12,7 +12,7 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -21,7 +21,7 @@ from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
 from sitl.disturbance import KINDS as DIST_KINDS
 from sitl.navigation import KINDS as NAV_KINDS
 from sitl.plant import PlantConfig, PlantError
-from sitl.runner import RunError, RunResult, run, save_many
+from sitl.runner import RunError, RunResult, RunSpec, run, save_many
 from sitl.scenarios import SCENARIOS, Options, ScenarioError, ScenarioResult
 from sitl.scenarios import get as get_scenario
 
@@ -81,6 +81,28 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--record-every", type=int, default=1, metavar="N",
                    help="--out keeps every N-th plant sample (default 1: all)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    link = r.add_argument_group(
+        "over MAVLink (lockstep with an fcu process, PX4 simulator API; see DESIGN.md)")
+    where = link.add_mutually_exclusive_group()
+    where.add_argument("--udp", metavar="HOST:PORT",
+                       help="send to an fcu bound there (fcu --udp HOST:PORT)")
+    where.add_argument("--tcp-listen", metavar="[HOST:]PORT",
+                       help="listen for an fcu to connect (fcu --tcp HOST:PORT), PX4 style")
+    where.add_argument("--spawn-fcu", action="store_true",
+                       help="start an fcu on a free UDP port of 127.0.0.1, fly with it, stop "
+                       "it (its statistics under 'fcu' in the JSON)")
+    link.add_argument("--sensor-rate-hz", type=float, default=1000.0, metavar="HZ",
+                      help="HIL_SENSOR rate (default 1000)")
+    link.add_argument("--reply-timeout", type=float, default=0.5, metavar="S",
+                      help="re-send a sample not answered within S seconds (default 0.5)")
+    link.add_argument("--tlog", metavar="FILE", help="record every MAVLink message (.tlog)")
+    link.add_argument("--spin-us", type=int, default=1000, metavar="US",
+                      help="busy-poll for the reply this long before sleeping (default 1000)")
+    link.add_argument("--state-every-sample", action="store_true",
+                      help="send HIL_STATE_QUATERNION with every HIL_SENSOR")
+    link.add_argument("--no-configure", action="store_true",
+                      help="fly the fcu's own parameters and reference (no upload, no mode)")
+    link.add_argument("--no-arm", action="store_true", help="do not arm the fcu")
     return p
 
 
@@ -194,27 +216,44 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Options]:
 # Running and reporting
 # --------------------------------------------------------------------------------------------
 
+RunFn = Callable[[RunSpec, Callable[[int, int], None] | None], RunResult]
+
+
+def _progress_runner(show_progress: bool) -> Callable[[str, list[RunSpec], list[str], RunFn],
+                                                      list[RunResult]]:
+    """Something that runs specs one by one with ``run_fn``, with a rich progress bar on a
+    terminal when show_progress is set."""
+
+    def plain(name: str, specs: list[RunSpec], labels: list[str], run_fn: RunFn
+              ) -> list[RunResult]:
+        return [run_fn(spec, None) for spec in specs]
+
+    def with_bar(name: str, specs: list[RunSpec], labels: list[str], run_fn: RunFn
+                 ) -> list[RunResult]:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        runs: list[RunResult] = []
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
+                "{task.percentage:>5.1f}%"), TimeElapsedColumn(),
+                console=Console(stderr=True), transient=True) as prog:
+            for spec, label in zip(specs, labels, strict=True):
+                task = prog.add_task(f"{name} {label}", total=1.0)
+
+                def cb(done: int, total: int, task: Any = task) -> None:
+                    prog.update(task, completed=done / max(total, 1))
+
+                runs.append(run_fn(spec, cb))
+        return runs
+
+    return with_bar if show_progress else plain
+
+
 def _run_all(sc: Any, opts: Options, show_progress: bool) -> ScenarioResult:
     specs, labels, notes, extra = sc.build(opts, sc)
     for spec in specs:  # every check before the first step
         spec.validate()
-    runs: list[RunResult] = []
-    if not show_progress:
-        runs = [run(spec) for spec in specs]
-        return ScenarioResult(sc.name, runs, labels, notes, extra)
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn(
-            "{task.percentage:>5.1f}%"), TimeElapsedColumn(),
-            console=Console(stderr=True), transient=True) as prog:
-        for spec, label in zip(specs, labels, strict=True):
-            task = prog.add_task(f"{sc.name} {label}", total=1.0)
-
-            def cb(done: int, total: int, task: Any = task) -> None:
-                prog.update(task, completed=done / max(total, 1))
-
-            runs.append(run(spec, cb))
+    runs = _progress_runner(show_progress)(sc.name, specs, labels, run)
     return ScenarioResult(sc.name, runs, labels, notes, extra)
 
 
@@ -257,13 +296,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.cmd == "list":
         return cmd_list()
+    over_link = bool(args.udp or args.tcp_listen or args.spawn_fcu)
     try:
         sc, opts = prepare(args)
         show = not args.quiet and sys.stderr.isatty()
-        res = _run_all(sc, opts, show)
+        if over_link:
+            from sitl import bridge
+
+            res = bridge.fly_scenario(args, sc, opts, _progress_runner(show))
+        else:
+            res = _run_all(sc, opts, show)
     except (CliError, ScenarioError, RunError, VehicleError, PlantError) as exc:
         sys.stderr.write(f"sitl: error: {exc}\n")
         return 2
+    except Exception as exc:  # the link's own failures: named, one line, exit 1 or 130
+        from sitl import bridge
+
+        code = bridge.exit_code(exc)
+        if code is None:
+            raise
+        sys.stderr.write(f"sitl: {'stopped' if code == 130 else f'error: {exc}'}\n")
+        return code
     if args.out:
         if len(res.runs) == 1 and not res.extra.get("multi"):
             res.runs[0].save(args.out, every=args.record_every, summary=res.to_json())

@@ -267,17 +267,17 @@ def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> Ru
         wall_sim = time.perf_counter() - wall0
         # Still without the collector: waking it over ~5 tuples per step would cost more
         # than the conversion itself.
-        arrays = _arrays(states, dist_rec, ticks, imu_rec, h_us, spec.attitude_only)
+        arrays = record_arrays(states, dist_rec, ticks, imu_rec, h_us, spec.attitude_only)
         del states, ticks
     finally:
         if gc_was_enabled:
             gc.enable()
-    return _finish(spec, arrays, bounds, stopped, stop_reason, wall_sim)
+    return finish_run(spec, arrays, bounds, stopped, stop_reason, wall_sim)
 
 
-def _arrays(states: list[Any], dist: list[Vec3], ticks: list[tuple[Any, ...]],
-            imu: list[tuple[Any, ...]], h_us: int, attitude_only: bool
-            ) -> dict[str, np.ndarray]:
+def record_arrays(states: list[Any], dist: list[Vec3], ticks: list[tuple[Any, ...]],
+                  imu: list[tuple[Any, ...]], h_us: int, attitude_only: bool
+                  ) -> dict[str, np.ndarray]:
     """Plant-grid histories (one row per plant sample) and ``tick_*`` histories (one row per
     controller update); 3x3 matrices are kept temporarily under ``_R*`` keys."""
     n = len(states)
@@ -373,8 +373,9 @@ def flip_angle_deg(R: np.ndarray) -> np.ndarray:
     return np.degrees(np.unwrap(np.arctan2(R[:, 0, 2], R[:, 0, 0])))
 
 
-def _finish(spec: RunSpec, a: dict[str, np.ndarray], bounds: RobustBounds,
-            stopped: Outcome | None, stop_reason: str, wall_sim: float) -> RunResult:
+def finish_run(spec: RunSpec, a: dict[str, np.ndarray], bounds: RobustBounds,
+               stopped: Outcome | None, stop_reason: str, wall_sim: float) -> RunResult:
+    """The RunResult of recorded arrays (public: the MAVLink bridge records the same way)."""
     t = a["t_s"]
     R = R_of_q(a["q"])
     Rd, Wd, dWd = spec.reference.batch(t)
