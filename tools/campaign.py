@@ -1,0 +1,219 @@
+"""campaign: Monte Carlo campaigns of the SITL against the thesis's analytic bounds.
+
+    campaign check CAMPAIGN.yaml
+    campaign run CAMPAIGN.yaml [--out DIR] [--backend serial|processes|dask] [--workers N]
+                 [--scheduler tcp://HOST:PORT] [--runner auto|batched|reference]
+                 [--limit N] [--batch N] [--quiet] [--report DIR]
+    campaign report TABLE.csv [--out DIR] [--title TEXT]
+
+``check`` validates the file, resolves its designs and prints the case count. ``run`` runs
+every case not already in the output folder's tables (tools.campaign_store): on all local
+cores by default, on a dask cluster with ``--scheduler``; the complete table NAME.csv appears
+only when every case is done. ``--limit N`` runs at most N new cases and stops (resumable).
+``report`` writes the analysis (tools.campaign_report): a markdown report and its figures.
+
+Exit codes: 0 done (the table is complete); 2 bad input (one line on stderr naming the key or
+flag, nothing run, no table written); 3 stopped before the table was complete (``--limit``),
+run again to resume; 130 interrupted (Ctrl-C), run again to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import hashlib
+import sys
+import time
+from pathlib import Path
+from typing import Any, NoReturn
+
+from sitl.runner import RunError, json_safe
+from tools import campaign_exec as cx
+from tools.campaign_cases import Case, generate
+from tools.campaign_schema import Campaign, CampaignError, load_campaign
+from tools.campaign_store import COLUMNS, Store, StoreError, format_row
+
+PROG = "campaign"
+EXIT_INCOMPLETE = 3
+EXIT_INTERRUPTED = 130
+
+
+class BadInput(Exception):  # noqa: N818 - a user-input condition
+    """Bad command-line input; the message is one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInput(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Campaigns of SITL runs: empirical sample-time and "
+                "error margins against the thesis's TsMAX (5.16) and ellipse (4.37).")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    c = sub.add_parser("check", help="validate a campaign file and count its cases")
+    c.add_argument("campaign", metavar="CAMPAIGN.yaml")
+    r = sub.add_parser("run", help="run a campaign (resumes an interrupted one)")
+    r.add_argument("campaign", metavar="CAMPAIGN.yaml")
+    r.add_argument("--out", default="out/campaigns", metavar="DIR",
+                   help="output folder (default out/campaigns)")
+    r.add_argument("--backend", choices=cx.BACKENDS, default=None,
+                   help="serial, processes (default: all local cores) or dask")
+    r.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="local processes (default: one per core)")
+    r.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run on this dask.distributed scheduler")
+    r.add_argument("--runner", choices=cx.RUNNERS, default="auto",
+                   help="batched numpy runner or the reference sitl runner (default auto)")
+    r.add_argument("--limit", type=int, metavar="N", help="run at most N new cases, then stop")
+    r.add_argument("--batch", type=int, metavar="N", help="cases per work unit")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--report", metavar="DIR", help="when complete, write the report here")
+    rp = sub.add_parser("report", help="analyse a complete table: markdown and figures")
+    rp.add_argument("table", metavar="TABLE.csv")
+    rp.add_argument("--out", metavar="DIR", help="folder for the report (default: beside it)")
+    rp.add_argument("--figures", metavar="DIR", help="folder for the figures (default: "
+                    "DIR/figures)")
+    rp.add_argument("--title", help="report title")
+    return p
+
+
+def _err(msg: str) -> None:
+    sys.stderr.write(f"{PROG}: {msg}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        if args.cmd == "check":
+            return _check(args)
+        if args.cmd == "run":
+            return _run(args)
+        return _report(args)
+    except (BadInput, CampaignError, StoreError, RunError, cx.BackendError) as exc:
+        _err(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        return 2
+
+
+def _check(args: argparse.Namespace) -> int:
+    camp = load_campaign(args.campaign)
+    cases = generate(camp)
+    print(f"{camp.name}: {len(cases)} cases, {len(camp.designs)} designs, "
+          f"{camp.sampling} sampling")
+    return 0
+
+
+def _validate_run_flags(args: argparse.Namespace) -> str:
+    if args.workers < 0:
+        raise BadInput(f"--workers {args.workers}: expected 0 (every core) or more")
+    if args.limit is not None and args.limit < 0:
+        raise BadInput(f"--limit {args.limit}: expected 0 or more cases")
+    if args.batch is not None and args.batch < 1:
+        raise BadInput(f"--batch {args.batch}: expected 1 or more cases")
+    backend = args.backend
+    if args.scheduler is not None:
+        if backend not in (None, "dask"):
+            raise BadInput(f"--scheduler runs on dask; it cannot be combined with "
+                           f"--backend {backend}")
+        if "://" not in args.scheduler:
+            raise BadInput(f"--scheduler {args.scheduler!r}: expected tcp://HOST:PORT")
+        cx.import_distributed()
+        backend = "dask"
+    elif backend == "dask":
+        raise BadInput("--backend dask needs --scheduler tcp://HOST:PORT")
+    return backend or "processes"
+
+
+def _run(args: argparse.Namespace) -> int:
+    backend = _validate_run_flags(args)
+    if args.report:
+        Path(args.report).mkdir(parents=True, exist_ok=True)
+    camp = load_campaign(args.campaign)
+    cases = generate(camp)
+    store = Store(args.out, camp.name)
+    done = store.done()
+    order = [c.case_id for c in cases]
+    pending = [c for c in cases if c.case_id not in done]
+    if pending:
+        store.demote(done)
+    todo = pending if args.limit is None else pending[:args.limit]
+    executor = cx.Executor(backend, args.workers, args.scheduler)
+    by_id = {c.case_id: c for c in cases}
+    n_done0 = len(cases) - len(pending)
+    prog = cx.Progress(len(cases), n_done0, camp.name, args.quiet or not todo)
+    t0 = time.perf_counter()
+
+    def on_rows(rows: list[tuple[str, dict[str, Any]]]) -> None:
+        lines = [format_row({**by_id[cid].columns(), **res}) for cid, res in rows]
+        store.append(lines)
+        for ln in lines:
+            done[ln[0]] = ln
+        prog.advance(len(rows))
+
+    try:
+        cx.execute(camp.vehicle, todo, executor, args.runner, on_rows, args.batch)
+    except KeyboardInterrupt:
+        prog.close()
+        store.close()
+        _err(f"interrupted: {sum(i in done for i in order)} of {len(order)} cases done; "
+             f"run again to resume ({store.partial})")
+        return EXIT_INTERRUPTED
+    finally:
+        prog.close()
+        store.close()
+    wall = time.perf_counter() - t0
+    n_have = sum(i in done for i in order)
+    if n_have < len(order):
+        _err(f"incomplete: {n_have} of {len(order)} cases done; run again to resume "
+             f"({store.partial})")
+        return EXIT_INCOMPLETE
+    final = store.finish(order, done, _manifest(camp, cases, backend, args.runner, wall,
+                                                len(todo)))
+    if not args.quiet:
+        print(f"{camp.name}: {len(order)} cases complete -> {final}")
+    if args.report:
+        from tools import campaign_report
+
+        campaign_report.write_report(final, Path(args.report))
+    return 0
+
+
+def _manifest(camp: Campaign, cases: list[Case], backend: str, runner: str, wall: float,
+              n_new: int) -> dict[str, Any]:
+    return {
+        "campaign": camp.name, "description": camp.description,
+        "campaign_file": str(camp.path),
+        "campaign_sha256": hashlib.sha256(camp.text.encode()).hexdigest(),
+        "cases": len(cases), "designs": len(camp.designs), "sampling": camp.sampling,
+        "vehicle": camp.vehicle_source,
+        "vehicle_fields": json_safe(dataclasses.asdict(camp.vehicle)),
+        "columns": list(COLUMNS),
+        "readings": "tsmax_thesis_ms: the 'thesis' reading of Table 5.1 (MATH.md); "
+                    "tsmax_corrected_ms: the 'corrected' reading",
+        "last_run": {"backend": backend, "runner": runner, "new_cases": n_new,
+                     "wall_s": round(wall, 3),
+                     "finished": datetime.datetime.now(datetime.UTC).isoformat(
+                         timespec="seconds")},
+    }
+
+
+def _report(args: argparse.Namespace) -> int:
+    from tools import campaign_report
+
+    table = Path(args.table)
+    if not table.exists():
+        raise BadInput(f"{table}: no such table")
+    if table.name.endswith(".partial.csv"):
+        raise BadInput(f"{table}: a partial table (the campaign is not complete); run it "
+                       "to the end first")
+    out = Path(args.out) if args.out else table.parent
+    figs = Path(args.figures) if args.figures else None
+    md = campaign_report.write_report(table, out, figures=figs, title=args.title)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
