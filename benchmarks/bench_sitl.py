@@ -26,10 +26,11 @@ from typing import Any
 from fcu.control import Command, RobustBounds, RobustLaw
 from fcu.controller import AttitudeController
 from fcu.mixer import QuadXMixer
+from fcu.quat import quat_to_mat
 from fcu.vehicle import thesis_vehicle
 from sitl import scenarios
 from sitl.navigation import Navigation
-from sitl.plant import Plant, PlantConfig, quat_to_mat
+from sitl.plant import Plant, PlantConfig
 from sitl.runner import RunSpec, run
 
 

@@ -4,37 +4,55 @@
         [--param-store FILE | --no-param-store] [--gcs HOST:PORT] [--gcs-listen [HOST:]PORT]
         [--no-gcs] [--telemetry-hz HZ] [--tlog FILE] [--rates state|gyro]
         [--tick-budget-us US] [--reference hold|flip|offboard|manual]
+        [--param-defaults-on-corrupt] [--signing-key-file FILE | --signing-key-env VAR]
 
 ``--udp`` binds (default 127.0.0.1:14560, like PX4's -u) and serves the plant that sends to
 it; ``--tcp`` connects out to a simulator that listens (PX4-style simulators listen on TCP
 4560). Parameters: the table's defaults, then the store (``--param-store``, default
 ./fcu-params.params: the last accepted set), then ``--params FILE`` (QGC .params, NAME VALUE,
-NAME,VALUE or YAML). On SIGINT or SIGTERM the loop stops, the statistics are printed on stdout
-as one JSON object, and the process exits 0. Exit 2: bad input (a parameter file that cannot be
-read or is not a valid set, an endpoint that cannot be opened), one line on stderr.
+NAME,VALUE or YAML).
+
+The store ends with a checksum line. A store that cannot be read, fails its checksum or is not
+a valid set is *corrupt*: the fcu says so (log and STATUSTEXT CRITICAL), starts on the
+defaults, leaves the file untouched (and persists nothing) and refuses to arm, until it is
+fixed or removed; ``--param-defaults-on-corrupt`` instead moves it aside to FILE.corrupt,
+flies the defaults and persists again.
+
+Signing (fcu.signing): with ``--signing-key-file FILE`` or ``--signing-key-env VAR`` both links
+sign what they send and refuse unsigned PARAM_SET, COMMAND_LONG/INT, SET_ATTITUDE_TARGET and
+MANUAL_CONTROL and any frame with a bad or replayed signature (counted, reported in a throttled
+STATUSTEXT, and under ``signing`` in each link's statistics).
+
+On SIGINT or SIGTERM the loop stops, the statistics are printed on stdout as one JSON
+object, and the process exits 0. Exit 2: bad input (a parameter file that cannot be read
+or is not a valid set, an endpoint that cannot be opened, a signing key that cannot be
+loaded), one line on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
-from fcu import parameters, paramfile
+from fcu import parameters, paramfile, signing
 from fcu.link import Link, LinkError, TcpTransport, UdpTransport, parse_endpoint
 from fcu.loop import FlightLoop, LoopOptions
 from fcu.param_server import ParamStore
 from fcu.reference import RefMode
-from fcu.report import INFO, WARNING, Reporter
+from fcu.report import CRITICAL, INFO, WARNING, Reporter
 from fcu.telemetry import MAX_RATE_HZ
 from fcu.tlog import TlogWriter
 
 PROG = "fcu"
 SYSTEM, COMPONENT = 1, 1
 DEFAULT_STORE = "fcu-params.params"
+SIM_LINK_ID, GCS_LINK_ID = 1, 2  # signing link ids of our two links
 
 
 class BadInput(Exception):  # noqa: N818 - a user-input condition
@@ -81,26 +99,65 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spin-us", type=int, default=1000, metavar="US",
                    help="lockstep: busy-poll the simulator socket this long before sleeping "
                    "(default 1000; 0: always sleep in select)")
+    p.add_argument("--param-defaults-on-corrupt", action="store_true",
+                   help="a corrupt parameter store is moved aside (FILE.corrupt) and the "
+                   "defaults are flown; without it the fcu refuses to arm")
+    signing.add_key_arguments(p, "the fcu")
     p.add_argument("--reference", choices=[m.name.lower() for m in RefMode], default="hold",
                    help="reference at start (switch later with MAV_CMD_DO_SET_MODE)")
     return p
 
 
-def load_values(args: argparse.Namespace, reporter: Reporter) -> dict[str, float]:
+@dataclass
+class Loaded:
+    """The parameter set to start with, and why arming is blocked (None: it is not)."""
+
+    values: dict[str, float]
+    arm_block: str | None = None
+    persist: bool = True  # False: leave the (corrupt) store untouched
+
+
+def _read_store(path: str) -> tuple[dict[str, float] | None, str | None]:
+    """(values, None) from a sound store, (None, None) when there is none, (None, why)
+    when it is corrupt."""
+    if not Path(path).exists():
+        return None, None
+    try:
+        stored = paramfile.read_checked(path)
+    except paramfile.ParamFileError as exc:
+        return None, str(exc)
+    unknown = sorted(set(stored) - set(parameters.BY_NAME))
+    if unknown:
+        return None, f"{path}: unknown parameter {unknown[0]}"
+    merged = parameters.defaults() | stored
+    why = parameters.check_set(merged)
+    if why:
+        return None, f"{path}: not a valid set: {why}"
+    return merged, None
+
+
+def load_values(args: argparse.Namespace, reporter: Reporter) -> Loaded:
     """Defaults, then the store, then --params; BadInput when --params is not valid."""
-    values = parameters.defaults()
-    if not args.no_param_store and Path(args.param_store).exists():
-        try:
-            stored = paramfile.read(args.param_store)
-            merged = values | {k: v for k, v in stored.items() if k in parameters.BY_NAME}
-            why = parameters.check_set(merged)
-            if why:
-                reporter.log(f"ignoring the parameter store {args.param_store}: {why}")
-            else:
-                values = merged
-                reporter.log(f"loaded {len(stored)} parameters from {args.param_store}")
-        except paramfile.ParamFileError as exc:
-            reporter.log(f"ignoring the parameter store: {exc}")
+    out = Loaded(parameters.defaults())
+    if not args.no_param_store:
+        stored, corrupt = _read_store(args.param_store)
+        if stored is not None:
+            out.values = stored
+            reporter.log(f"loaded {len(stored)} parameters from {args.param_store}")
+        elif corrupt and args.param_defaults_on_corrupt:
+            aside = f"{args.param_store}.corrupt"
+            try:
+                os.replace(args.param_store, aside)
+            except OSError as exc:
+                raise BadInput(f"cannot move the corrupt store aside: {exc.strerror}") from None
+            reporter.event(CRITICAL, f"parameter store corrupt ({corrupt}): moved to "
+                           f"{aside}; flying the defaults (--param-defaults-on-corrupt)")
+        elif corrupt:
+            out.arm_block = (f"parameter store corrupt ({corrupt}); fix or remove it, or "
+                             "restart with --param-defaults-on-corrupt")
+            out.persist = False
+            reporter.event(CRITICAL, f"{out.arm_block}: arming refused, the file is left "
+                           "as it is and nothing is persisted")
     if args.params:
         try:
             given = paramfile.read(args.params)
@@ -110,15 +167,17 @@ def load_values(args: argparse.Namespace, reporter: Reporter) -> dict[str, float
         if unknown:
             raise BadInput(f"--params {args.params}: unknown parameter {unknown[0]} "
                            f"(the fcu's parameters: {', '.join(parameters.BY_NAME)})")
-        values = values | given
-        why = parameters.check_set(values)
+        out.values = out.values | given
+        why = parameters.check_set(out.values)
         if why:
             raise BadInput(f"--params {args.params}: {why}")
-    return values
+    return out
 
 
-def open_links(args: argparse.Namespace, tlog: TlogWriter | None) -> tuple[Link, Link | None]:
-    """The simulator link and the GCS link (BadInput when one cannot be opened)."""
+def open_links(args: argparse.Namespace, tlog: TlogWriter | None, key: bytes | None = None
+               ) -> tuple[Link, Link | None]:
+    """The simulator link and the GCS link (BadInput when one cannot be opened); both sign
+    and check signatures when key is given."""
     try:
         if args.tcp:
             ep = parse_endpoint(args.tcp, "tcp")
@@ -126,13 +185,15 @@ def open_links(args: argparse.Namespace, tlog: TlogWriter | None) -> tuple[Link,
         else:
             ep = parse_endpoint(args.udp or "127.0.0.1:14560", "udpin")
             tr = UdpTransport(bind=(ep.host, ep.port), learn=1)
-        sim = Link(tr, SYSTEM, COMPONENT, tlog=tlog, name="sim")
+        sim = Link(tr, SYSTEM, COMPONENT, tlog=tlog, name="sim", key=key,
+                   link_id=SIM_LINK_ID)
         gcs = None
         if not args.no_gcs:
             dest = parse_endpoint(args.gcs, "udpout")
             local = parse_endpoint(args.gcs_listen, "udpin")
             gcs = Link(UdpTransport(bind=(local.host, local.port), remote=(dest.host, dest.port),
-                                    learn=4), SYSTEM, COMPONENT, tlog=tlog, name="gcs")
+                                    learn=4), SYSTEM, COMPONENT, tlog=tlog, name="gcs",
+                       key=key, link_id=GCS_LINK_ID)
     except (ValueError, LinkError) as exc:
         raise BadInput(str(exc)) from None
     return sim, gcs
@@ -171,16 +232,24 @@ def run(argv: list[str] | None = None) -> int:
                            f"{MAX_RATE_HZ:g}")
         if args.tick_budget_us <= 0:
             raise BadInput("--tick-budget-us must be positive")
-        values = load_values(args, reporter)
-        if not args.no_param_store:
+        try:
+            key = signing.key_from_args(args)
+        except signing.SigningKeyError as exc:
+            raise BadInput(str(exc)) from None
+        loaded = load_values(args, reporter)
+        values = loaded.values
+        if not args.no_param_store and loaded.persist:
             store = ParamStore(args.param_store)
+            if store.stale_temps:
+                reporter.log(f"removed {store.stale_temps} temporary file(s) an earlier "
+                             f"write left beside {args.param_store}")
             if args.params:
                 store.save(values)
         try:
             tlog = TlogWriter(args.tlog) if args.tlog else None
         except OSError as exc:
             raise BadInput(f"--tlog {args.tlog}: cannot write ({exc.strerror})") from None
-        sim, gcs = open_links(args, tlog)
+        sim, gcs = open_links(args, tlog, key.key if key is not None else None)
     except BadInput as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         reporter.close()
@@ -192,6 +261,12 @@ def run(argv: list[str] | None = None) -> int:
                        spin_s=max(0, args.spin_us) * 1e-6)
     loop = FlightLoop(sim, gcs, values, opts, reporter, store,
                       reconnect=_reconnector(args.tcp, reporter) if args.tcp else None)
+    loop.arm_block = loaded.arm_block
+    if key is not None:
+        reporter.log(f"MAVLink signing on: key from {key.source} (fingerprint "
+                     f"{key.fingerprint})")
+        if key.warning:
+            reporter.event(WARNING, key.warning)
     loop.refs.select(int(RefMode[args.reference.upper()]), values)
 
     def stop(signum: int, frame: Any) -> None:

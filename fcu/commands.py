@@ -15,6 +15,7 @@ Messages addressed to another system or component are ignored (not ours to answe
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -86,14 +87,23 @@ class Commander:
 
     def _command_long(self, msg: Any) -> int:
         cmd = int(msg.command)
+        if cmd in (CMD_ARM, CMD_SET_MODE) and not (
+                math.isfinite(msg.param1) and math.isfinite(msg.param2)):
+            self.reporter.throttled("cmd_nan", ERROR, f"command {cmd} denied: param1/param2 "
+                                    "not finite")
+            return DENIED
         if cmd == CMD_ARM:
             on = msg.param1 >= 0.5
-            why = self.arm(on, int(round(msg.param2)) == FORCE_MAGIC)
+            why = self.arm(on, msg.param2 == FORCE_MAGIC)
             if why:
                 self.reporter.event(ERROR, f"{'arming' if on else 'disarming'} denied: {why}")
                 return DENIED
             return ACCEPTED
         if cmd == CMD_SET_MODE:
+            if not 0 <= msg.param1 < 256 or not 0 <= msg.param2 < 1 << 32:
+                self.reporter.throttled("mode_range", ERROR, "DO_SET_MODE denied: base mode "
+                                        "or custom mode out of range")
+                return DENIED
             if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 self.reporter.event(ERROR, "DO_SET_MODE denied: set "
                                     "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a custom mode")

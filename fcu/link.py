@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcu.signing import PROTECTED, SigningStats, Verifier, enable_outgoing, stamp
 from fcu.tlog import TlogWriter
 
 MAV = mavlink
@@ -64,13 +65,23 @@ class LinkStats:
     mavlink1: int = 0
     send_errors: int = 0
     no_peer: int = 0  # sends dropped because no peer is known yet
+    signing: SigningStats | None = None  # set when the link checks signatures
 
     @property
     def rejected(self) -> int:
         return self.bad_crc + self.unknown_msg + self.bad_frame + self.truncated + self.mavlink1
 
-    def as_dict(self) -> dict[str, int]:
-        return dict(vars(self)) | {"rejected": self.rejected}
+    @property
+    def refused_signing(self) -> int:
+        """Frames dropped by the signature policy (fcu.signing)."""
+        return 0 if self.signing is None else self.signing.refused
+
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {k: v for k, v in vars(self).items() if k != "signing"}
+        d["rejected"] = self.rejected
+        if self.signing is not None:
+            d["signing"] = dict(vars(self.signing)) | {"refused": self.signing.refused}
+        return d
 
 
 @dataclass(frozen=True)
@@ -119,6 +130,7 @@ class FrameParser:
         self.mav = mav
         mav.robust_parsing = True
         self.stats = stats
+        self.verifier: Verifier | None = None
 
     def _reset(self) -> None:
         m = self.mav
@@ -144,6 +156,8 @@ class FrameParser:
                 st.unknown_msg += 1
             elif m._msgbuf[0] != _V2:
                 st.mavlink1 += 1
+            elif self.verifier is not None and not self.verifier.accept(m):
+                continue
             else:
                 st.frames_in += 1
                 out.append(m)
@@ -375,16 +389,33 @@ class TcpListener:
 # --------------------------------------------------------------------------------------------
 
 class Link:
-    """A MAVLink 2 endpoint with source ids (system, component) over a transport."""
+    """A MAVLink 2 endpoint with source ids (system, component) over a transport.
+
+    With a signing ``key`` (32 bytes, fcu.signing) every frame sent is signed (with
+    ``link_id``) and every frame received goes through a ``Verifier``: bad or replayed
+    signatures are dropped, and so are unsigned frames of the ``protected`` message ids;
+    the counts are in ``stats.signing``. Packing and parsing use separate pymavlink
+    instances, so pymavlink's own signature check never runs (fcu.signing says why)."""
 
     def __init__(self, transport: Any, system: int, component: int,
-                 tlog: TlogWriter | None = None, name: str = "link") -> None:
+                 tlog: TlogWriter | None = None, name: str = "link", key: bytes | None = None,
+                 link_id: int = 0, protected: frozenset[int] = PROTECTED) -> None:
         self.transport = transport
         self.name = name
         self.mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
         self.stats = LinkStats()
-        self.parser = FrameParser(self.mav, self.stats)
+        self.parser = FrameParser(mavlink.MAVLink(None), self.stats)
         self.tlog = tlog
+        self.verifier: Verifier | None = None
+        if key is not None:
+            enable_outgoing(self.mav, key, link_id)
+            self.verifier = Verifier(key, protected)
+            self.stats.signing = self.verifier.stats
+            self.parser.verifier = self.verifier  # before a UDP peer is learnt from a frame
+
+    @property
+    def signed(self) -> bool:
+        return self.verifier is not None
 
     def fileno(self) -> int:
         s = self.transport.sock
@@ -397,6 +428,8 @@ class Link:
     def pack(self, msg: Any) -> bytes:
         """The frame of one message (advances the sequence number)."""
         mav = self.mav
+        if self.verifier is not None:
+            stamp(mav)
         buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
         return bytes(buf)
@@ -481,7 +514,8 @@ def wait_readable(links: Sequence[Link], timeout_s: float) -> bool:
 
 def open_link(ep: Endpoint, system: int, component: int, tlog: TlogWriter | None = None,
               name: str = "link", learn: int = 1, connect_timeout_s: float = 10.0,
-              accept_timeout_s: float | None = None) -> Link:
+              accept_timeout_s: float | None = None, key: bytes | None = None,
+              protected: frozenset[int] = frozenset()) -> Link:
     """Open an endpoint as a Link (tcpin waits for the connection)."""
     if ep.kind == "udpin":
         tr: Any = UdpTransport(bind=(ep.host, ep.port), learn=max(1, learn))
@@ -500,4 +534,4 @@ def open_link(ep: Endpoint, system: int, component: int, tlog: TlogWriter | None
             raise LinkError(f"no connection on TCP {ep.host}:{ep.port}")
     else:
         raise ValueError(f"unknown endpoint kind {ep.kind!r}")
-    return Link(tr, system, component, tlog=tlog, name=name)
+    return Link(tr, system, component, tlog=tlog, name=name, key=key, protected=protected)

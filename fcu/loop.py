@@ -19,7 +19,10 @@ ticks, itself bounded; logs, .tlog frames and parameter writes leave through bou
 (fcu.outbox) to worker threads.
 
 Bad input: samples with NaN, Inf or out-of-range values, or a time_usec that repeats or goes
-backwards, are counted, reported (throttled STATUSTEXT and log) and not used; the output stays
+backwards, are counted, reported (throttled STATUSTEXT and log) and not used; so is a
+HIL_SENSOR more than JUMP_MAX_US (1 s) ahead of the last valid one, unless the next sample
+follows it (a single hostile time_usec of 2^64-1 must not wedge the clock), and a
+HIL_STATE_QUATERNION that far ahead of the sensor time; the output stays
 the last good one and the sample is still answered (a repeat is how a plant re-sends after a
 lost reply). When no valid sample arrives for FCU_FS_MS of wall time while armed, the failsafe
 sets zero thrust (all-zero controls) and disarms, and says so (STATUSTEXT CRITICAL). A
@@ -62,6 +65,7 @@ FLAG_LOCKSTEP = 1
 GYRO_BITS = 0x38
 RATE_MAX = 100.0  # rad/s: a measured rate beyond this is out of range (5700 deg/s)
 STALE_STATE_US = 100_000  # a state older than this (sensor time) is not used
+JUMP_MAX_US = 1_000_000  # a sensor time this far past the last is used only once confirmed
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _PAD12 = (0.0,) * 12
 HIL_ACT = mavlink.MAVLink_hil_actuator_controls_message
@@ -90,6 +94,8 @@ class Counters:
     updates: int = 0
     time_repeats: int = 0
     time_backwards: int = 0
+    time_jumps: int = 0  # HIL_SENSOR more than JUMP_MAX_US ahead, not (yet) confirmed
+    state_jumps: int = 0  # HIL_STATE_QUATERNION more than JUMP_MAX_US ahead of the sensors
     bad_sensor: int = 0  # NaN/Inf/out-of-range HIL_SENSOR fields used by the loop
     bad_state: int = 0  # NaN/Inf/out-of-range HIL_STATE_QUATERNION
     state_backwards: int = 0
@@ -99,6 +105,8 @@ class Counters:
     config_swaps: int = 0
     arms: int = 0
     disarms: int = 0
+    arm_refused: int = 0
+    handler_errors: int = 0  # a message whose handling raised (a bug; caught, reported)
 
 
 @dataclass
@@ -159,6 +167,9 @@ class FlightLoop:
         self._tlm_period_ns = int(1e9 / min(telemetry.MAX_RATE_HZ, max(0.1, options.telemetry_hz)))
         self._worst_reported = 0
         self._rejected: dict[str, int] = {}
+        self._refused: dict[str, int] = {}
+        self.arm_block: str | None = None  # why arming is refused (a corrupt store), or None
+        self._jump_candidate: int | None = None
 
     # -- state changes --------------------------------------------------------------------
 
@@ -174,6 +185,9 @@ class FlightLoop:
         """Arm or disarm; the reason it is refused, or None."""
         if on == self.armed:
             return None
+        if on and self.arm_block:
+            self.count.arm_refused += 1
+            return self.arm_block
         if on:
             self.armed = True
             self.failsafe = False
@@ -218,6 +232,12 @@ class FlightLoop:
             return
         t = m.time_usec
         nav = self.nav
+        if self.last_t is not None and t - self.last_t > JUMP_MAX_US:
+            self.count.state_jumps += 1
+            self.reporter.throttled("state_jump", WARNING,
+                                    f"HIL_STATE_QUATERNION time {t} us is far ahead of the "
+                                    f"sensor time {self.last_t} us: not used")
+            return
         if nav.valid and t < nav.t_us:
             self.count.state_backwards += 1
             self.reporter.throttled("state_back", WARNING,
@@ -242,6 +262,17 @@ class FlightLoop:
                 self.reporter.throttled("back", WARNING,
                                         f"HIL_SENSOR time_usec went back to {t}: not used")
             return False
+        if self.last_t is not None and t - self.last_t > JUMP_MAX_US:
+            cand = self._jump_candidate
+            if cand is None or not 0 < t - cand <= JUMP_MAX_US:
+                self._jump_candidate = t
+                c.time_jumps += 1
+                self.reporter.throttled("jump", WARNING,
+                                        f"HIL_SENSOR time jumped from {self.last_t} to {t} us:"
+                                        " not used unless the next sample confirms it")
+                return False
+            self.reporter.event(INFO, f"sensor time moved on to {t} us (confirmed)")
+        self._jump_candidate = None
         if self._gyro and (m.fields_updated & GYRO_BITS) and not _finite3(
                 m.xgyro, m.ygyro, m.zgyro):
             c.bad_sensor += 1
@@ -311,6 +342,16 @@ class FlightLoop:
     # -- dispatch -------------------------------------------------------------------------
 
     def _dispatch(self, m: Any, link: Link, lockstep: bool) -> None:
+        """Handle one message; an exception from a handler is caught, counted and reported
+        (defence in depth: the handlers check their input, the fuzz tests keep it so)."""
+        try:
+            self._handle(m, link, lockstep)
+        except Exception as exc:  # the loop must survive any message
+            self.count.handler_errors += 1
+            self.reporter.throttled("handler", CRITICAL, f"{m.get_type()} from {link.name} "
+                                    f"could not be handled ({type(exc).__name__}): ignored")
+
+    def _handle(self, m: Any, link: Link, lockstep: bool) -> None:
         mid = m._header.msgId  # not m.id: HIL_SENSOR and STATUSTEXT have an "id" field
         if mid in (ID_SENSOR, ID_STATE) and link is not self.sim:
             return  # simulator messages count only from the simulator link
@@ -396,12 +437,22 @@ class FlightLoop:
         for link in (self.sim, gcs):
             if link is not None and link.stats.rejected != self._rejected.get(link.name, 0):
                 st = link.stats
-                self._rejected[link.name] = st.rejected
-                self.reporter.throttled(
-                    f"rejected_{link.name}", WARNING,
-                    f"{link.name} link: {st.rejected} frames rejected so far (bad CRC "
-                    f"{st.bad_crc}, unknown {st.unknown_msg}, malformed {st.bad_frame}, "
-                    f"truncated {st.truncated}, MAVLink 1 {st.mavlink1})")
+                if self.reporter.throttled(
+                        f"rejected_{link.name}", WARNING,
+                        f"{link.name} link: {st.rejected} frames rejected so far (bad CRC "
+                        f"{st.bad_crc}, unknown {st.unknown_msg}, malformed {st.bad_frame}, "
+                        f"truncated {st.truncated}, MAVLink 1 {st.mavlink1})"):
+                    self._rejected[link.name] = st.rejected
+            if link is not None and link.stats.refused_signing != self._refused.get(link.name, 0):
+                sg, ver = link.stats.signing, link.verifier
+                assert sg is not None and ver is not None
+                if self.reporter.throttled(
+                        f"signing_{link.name}", WARNING,
+                        f"{link.name} link: {sg.refused} frames refused by signing so far "
+                        f"(unsigned {sg.unsigned_refused}, bad signature {sg.bad_signature}, "
+                        f"replayed {sg.replayed}, stale {sg.stale}); last: "
+                        f"{ver.last_refusal}"):
+                    self._refused[link.name] = sg.refused
         worst = self.ticks.exec.max
         if self.ticks.overruns and worst > self._worst_reported * 1.5:
             self._worst_reported = worst
@@ -534,6 +585,7 @@ class FlightLoop:
             "params": {"accepted": self.params.sets_accepted,
                        "refused": self.params.sets_refused},
             "commands_unsupported": self.commander.unsupported,
+            "arm_block": self.arm_block,
             "statustext_dropped": self.reporter.dropped,
             "last_sensor_time_us": self.last_t,
         }

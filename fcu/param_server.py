@@ -15,12 +15,15 @@
 
 Persistence (``ParamStore``): every accepted set is written to a QGC .params file atomically
 (fcu.paramfile: temp file, fsync, rename) by a worker thread, newest set first: never from the
-control loop and never a torn file.
+control loop and never a torn file. The file ends with a checksum line (``# checksum
+sha256:...``, a comment to other readers) so that a damaged or edited store is detected at
+start (fcu.cli); temporary files left by a writer killed mid-write are removed at start.
 """
 
 from __future__ import annotations
 
 import collections
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -44,10 +47,25 @@ class ParamStore:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.writes = 0
+        self.stale_temps = self.remove_stale_temps(self.path)
         self._box = Outbox(self._write, latest_only=True, period_s=0.05, name="param-store")
 
+    @staticmethod
+    def remove_stale_temps(path: Path) -> int:
+        """Delete temporary files a killed writer left beside path; how many."""
+        n = 0
+        parent = path.parent if str(path.parent) else Path(".")
+        for tmp in parent.glob(f".{path.name}.*.tmp"):
+            try:
+                tmp.unlink()
+                n += 1
+            except OSError:
+                pass
+        return n
+
     def _write(self, sets: list[dict[str, float]]) -> None:
-        paramfile.write(self.path, sets[-1], "params", self.HEADER)
+        text = paramfile.render(sets[-1], "params", self.HEADER)
+        paramfile.write_atomic(self.path, paramfile.with_checksum(text))
         self.writes += 1
 
     def save(self, values: dict[str, float]) -> None:
@@ -149,6 +167,8 @@ class ParamServer:
         """Apply changes to the current set if the result is valid; the reason it is not."""
         new = dict(self.values)
         for k, v in changes.items():
+            if not math.isfinite(v):
+                return f"{v!r} is not a finite number"
             spec = parameters.BY_NAME[k]
             if spec.ptype is parameters.ParamType.INT32 and v == int(v):
                 v = float(int(v))

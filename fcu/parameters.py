@@ -14,6 +14,7 @@ import math
 import re
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 from fcu import design
 
@@ -169,3 +170,28 @@ def check_set(values: dict[str, float]) -> str | None:
         return (f"ATT_C: {values['ATT_C']:.6g} outside (3.49); must be below {c_max:.6g} for "
                 "ATT_KR, ATT_KW and the inertia")
     return None
+
+
+def design_values(gains: Any, ts_ms: float, problem: design.DesignProblem,
+                  vehicle: Any) -> dict[str, float]:
+    """The parameters that describe a design on a vehicle: gains (ATT_KR, ATT_KW, ATT_C;
+    ``gains`` has .kR, .kW, .c), Ts (ms), the design problem (mode, reading, bounds) and the
+    vehicle (inertia, mass, rotors; ``vehicle`` is an fcu.vehicle.Vehicle). The fcu's own
+    settings (law, failsafe, sticks, flip timing) are not included."""
+    p, J = problem, vehicle.J
+    values = {
+        "ATT_KR": gains.kR, "ATT_KW": gains.kW, "ATT_C": gains.c, "ATT_TS_MS": ts_ms,
+        "ATT_MODE": MODE_CODES.get(p.mode.name, MODE_CODES["acrobatic"]),
+        "ATT_READING": READING_CODES[p.conventions.name],
+        "ATT_WMAX_DPS": math.degrees(p.mode.Omega_max),
+        "ATT_WDMAX_DPS": math.degrees(p.mode.Omegad_max),
+        "ATT_DWDMAX_DPS2": math.degrees(p.mode.dOmegad_max),
+        "ATT_DELTA_R": -1.0 if p.delta_r is None else p.delta_r,
+        "NAV_KAPPA_DEG": math.degrees(p.kappa_max), "NAV_CHI_DPS": math.degrees(p.chi_max),
+        "VEH_JXX": J[0, 0], "VEH_JYY": J[1, 1], "VEH_JZZ": J[2, 2],
+        "VEH_JXY": J[0, 1], "VEH_JXZ": J[0, 2], "VEH_JYZ": J[1, 2],
+        "VEH_LAM_MIN": p.lambda_min, "VEH_LAM_MAX": p.lambda_max,
+        "VEH_MASS": vehicle.mass_kg, "VEH_ARM": vehicle.arm_m, "VEH_FMAX": vehicle.fmax_n,
+        "VEH_KM": vehicle.km_m,
+    }
+    return {k: float(x) for k, x in values.items()}

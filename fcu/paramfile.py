@@ -10,6 +10,7 @@ old file or the new one, never a torn one.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 from collections.abc import Iterable, Mapping
@@ -92,6 +93,38 @@ def write(path: str | Path, values: Mapping[str, float], fmt: str = "params",
     write_atomic(path, render(values, fmt, header))
 
 
+CHECKSUM_PREFIX = "# checksum sha256:"
+
+
+def with_checksum(text: str) -> str:
+    """text followed by a last line ``# checksum sha256:HEX`` over every byte before it (a
+    comment: other readers skip it)."""
+    if not text.endswith("\n"):
+        text += "\n"
+    return f"{text}{CHECKSUM_PREFIX}{hashlib.sha256(text.encode()).hexdigest()}\n"
+
+
+def verify_checksum(text: str, source: str = "<params>") -> None:
+    """ParamFileError unless text ends with a checksum line that matches what precedes it
+    (so a cut, torn or edited file is detected)."""
+    body, sep, last = text.rstrip("\n").rpartition("\n")
+    if not last.startswith(CHECKSUM_PREFIX):
+        raise ParamFileError(f"{source}: no checksum line at the end (cut short, or not "
+                             "written by the fcu)")
+    want = last[len(CHECKSUM_PREFIX):].strip()
+    got = hashlib.sha256((body + sep).encode()).hexdigest()
+    if want != got:
+        raise ParamFileError(f"{source}: checksum mismatch (the file was altered or damaged)")
+
+
+def read_checked(path: str | Path) -> dict[str, float]:
+    """Read a file written with ``with_checksum`` (the fcu's parameter store); ParamFileError
+    when it cannot be read, its checksum does not match, or it does not parse."""
+    text = _read_text(path)
+    verify_checksum(text, str(path))
+    return parse(text, str(path))
+
+
 def _number(text: str, where: str) -> float:
     try:
         return float(text)
@@ -152,13 +185,16 @@ def parse(text: str, source: str = "<params>") -> dict[str, float]:
     return out
 
 
-def read(path: str | Path) -> dict[str, float]:
-    """Read a parameter file of any supported format."""
+def _read_text(path: str | Path) -> str:
     p = Path(path)
     try:
-        text = p.read_text()
+        return p.read_text()
     except OSError as exc:
         raise ParamFileError(f"{p}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise ParamFileError(f"{p}: not a text file") from None
-    return parse(text, str(p))
+
+
+def read(path: str | Path) -> dict[str, float]:
+    """Read a parameter file of any supported format."""
+    return parse(_read_text(path), str(path))

@@ -73,17 +73,18 @@ class Reporter:
             return
         self.statustexts.append((severity, text))
 
-    def throttled(self, key: str, severity: int, text: str) -> None:
+    def throttled(self, key: str, severity: int, text: str) -> bool:
         """``event`` at most once per min_interval_s for a key; suppressed repeats are
-        counted and mentioned in the next report."""
+        counted and mentioned in the next report. True when reported now."""
         now = time.monotonic()
         last = self._last.get(key)
         if last is not None and now - last < self.min_interval_s:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return
+            return False
         self._last[key] = now
         n = self._suppressed.pop(key, 0)
         self.event(severity, text + (f" (+{n} more)" if n else ""))
+        return True
 
     def pop_statustexts(self, limit: int) -> list[Any]:
         """Up to ``limit`` queued events as STATUSTEXT messages (chunked)."""

@@ -16,7 +16,8 @@ of plant steps):
    20 ms of sensor time; ``state_every_sample`` sends it with every HIL_SENSOR): a held
    output sent again tells the fcu nothing and costs a decode on each side;
 3. it waits for the HIL_ACTUATOR_CONTROLS with that time_usec, re-sending the same frames
-   after ``reply_timeout_s`` (and saying so on stderr), giving up after ``give_up_s``;
+   (signed: packed again, with a fresh signature timestamp) after ``reply_timeout_s`` (and
+   saying so on stderr), giving up after ``give_up_s``;
 4. controls[0..3] (u in [0, 1], F = Fmax u^2) are held over the plant steps to the next
    sensor time (the disturbance torque is drawn per plant step, as in-process).
 
@@ -56,19 +57,21 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcu import parameters
+from fcu import parameters, signing
 from fcu.control import RobustBounds, attitude_errors
 from fcu.link import Link, LinkError, open_link, parse_endpoint
-from fcu.quat import mat_to_quat
+from fcu.quat import mat_to_quat, quat_to_mat
 from fcu.reference import RefMode
 from fcu.sampling import ZeroOrderHold
 from fcu.tlog import TlogWriter
 from fcu.vec import ZERO, Vec3
 from sitl import runner
 from sitl.disturbance import Disturbance
+from sitl.faults import with_faults
+from sitl.impair import ImpairedTransport, Impairment
 from sitl.metrics import Outcome
 from sitl.navigation import Imu, Navigation
-from sitl.plant import Plant, PlantConfig, quat_to_mat
+from sitl.plant import Plant, PlantConfig
 from sitl.references import AttitudeHold, PitchFlips
 from sitl.runner import RunError, RunResult, RunSpec
 from tools import param_upload
@@ -174,25 +177,8 @@ def params_for(spec: RunSpec) -> dict[str, float]:
     """The fcu parameters that make it fly spec as the in-process runner does (gains, Ts,
     law, design problem, vehicle, flip timing); the fcu's own settings (failsafe timeout,
     stick scales) are left as they are."""
-    p, veh = spec.problem, spec.vehicle
-    J = veh.J
-    v: dict[str, float] = {}
-    v.update({
-        "ATT_KR": spec.gains.kR, "ATT_KW": spec.gains.kW, "ATT_C": spec.gains.c,
-        "ATT_TS_MS": spec.ts_us / 1e3, "ATT_ROBUST": 1.0 if spec.law == "robust" else 0.0,
-        "ATT_MODE": float(parameters.MODE_CODES.get(p.mode.name, 1)),
-        "ATT_READING": float(parameters.READING_CODES[p.conventions.name]),
-        "ATT_WMAX_DPS": math.degrees(p.mode.Omega_max),
-        "ATT_WDMAX_DPS": math.degrees(p.mode.Omegad_max),
-        "ATT_DWDMAX_DPS2": math.degrees(p.mode.dOmegad_max),
-        "ATT_DELTA_R": -1.0 if p.delta_r is None else p.delta_r,
-        "NAV_KAPPA_DEG": math.degrees(p.kappa_max), "NAV_CHI_DPS": math.degrees(p.chi_max),
-        "VEH_JXX": J[0, 0], "VEH_JYY": J[1, 1], "VEH_JZZ": J[2, 2],
-        "VEH_JXY": J[0, 1], "VEH_JXZ": J[0, 2], "VEH_JYZ": J[1, 2],
-        "VEH_LAM_MIN": p.lambda_min, "VEH_LAM_MAX": p.lambda_max,
-        "VEH_MASS": veh.mass_kg, "VEH_ARM": veh.arm_m, "VEH_FMAX": veh.fmax_n,
-        "VEH_KM": veh.km_m,
-    })
+    v = parameters.design_values(spec.gains, spec.ts_us / 1e3, spec.problem, spec.vehicle)
+    v["ATT_ROBUST"] = 1.0 if spec.law == "robust" else 0.0
     _, extra = fcu_mode_for(spec)
     for k, x in extra.items():
         if k in ("ATT_DWDMAX_DPS2", "ATT_WDMAX_DPS") and abs(x - v[k]) > 1e-9 * max(1.0, x):
@@ -332,10 +318,12 @@ class LinkSession:
 
     # -- the lockstep exchange ------------------------------------------------------------
 
-    def _exchange(self, frames: list[bytes], t: int) -> Any:
-        """Send a sample's frames and wait for its HIL_ACTUATOR_CONTROLS (re-sending)."""
+    def _exchange(self, msgs: list[Any], t: int) -> Any:
+        """Send a sample's messages (one datagram) and wait for its HIL_ACTUATOR_CONTROLS,
+        re-sending after the timeout: the same frames, or, on a signed link, the messages
+        packed again (a signed frame sent twice is a replay, which the fcu refuses)."""
         link = self.link
-        link.resend(frames)
+        frames = link.send_batch(msgs)
         clock = time.perf_counter
         start = clock()
         deadline = start + self.opt.reply_timeout_s
@@ -354,10 +342,15 @@ class LinkSession:
                     raise BridgeError(f"no HIL_ACTUATOR_CONTROLS for time_usec {t} in "
                                       f"{self.opt.give_up_s:g} s: giving up")
                 self.stats.resends += 1
-                self.opt.log(f"no HIL_ACTUATOR_CONTROLS for time_usec {t} after "
-                             f"{self.opt.reply_timeout_s:g} s: re-sending "
-                             f"(re-send {self.stats.resends})")
-                link.resend(frames)
+                n = self.stats.resends
+                if n <= 5 or n % 100 == 0:  # a lossy link re-sends often: a sample of them
+                    self.opt.log(f"no HIL_ACTUATOR_CONTROLS for time_usec {t} after "
+                                 f"{self.opt.reply_timeout_s:g} s: re-sending "
+                                 f"(re-send {n})")
+                if link.signed:
+                    link.send_batch(msgs)
+                else:
+                    link.resend(frames)
                 deadline = now + self.opt.reply_timeout_s
 
     def check(self, spec: RunSpec) -> None:
@@ -374,10 +367,20 @@ class LinkSession:
         """Fly one run over the link (set-up included); a RunResult like runner.run's."""
         self.check(spec)
         self.configure(spec)
+        tr = self.link.transport
+        impaired = isinstance(tr, ImpairedTransport)
         try:
-            return self._fly(spec, progress)
+            if impaired:
+                tr.active = True  # the lockstep stream only, not the set-up
+            res = self._fly(spec, progress)
         finally:
+            if impaired:
+                tr.active = False
             self.disarm()
+        if impaired:
+            res.summary["link"]["impairment"] = tr.imp.describe()
+            res.summary["link"]["impaired"] = dict(vars(tr.stats))
+        return res
 
     def _fly(self, spec: RunSpec, progress: Callable[[int, int], None] | None) -> RunResult:
         gc.collect()
@@ -393,6 +396,8 @@ class LinkSession:
         bounds = RobustBounds.for_design(spec.gains, spec.problem)
         nav = Navigation(spec.nav, spec.problem.kappa_max, spec.problem.chi_max, spec.seed)
         dist = Disturbance(spec.disturbance, bounds.deltaR, spec.seed)
+        if spec.faults is not None:
+            spec.faults.install(plant, nav, dist, spec.ts_us)
         imu = Imu(seed=spec.seed, g=cfg.g)
         ref = spec.reference
         zoh = ZeroOrderHold(spec.ts_us)
@@ -419,7 +424,6 @@ class LinkSession:
         spin2 = spec.spin_limit ** 2
         step, f_from_u, isfinite = plant.step_fn, plant.forces_from_controls, math.isfinite
         chunk = max(1, n_samples // 200)
-        pack = self.link.pack
         every_state = self.opt.state_every_sample
         t_state = -STATE_KEEPALIVE_US
         st = self.stats
@@ -442,16 +446,15 @@ class LinkSession:
                     meas = nav.measure(R, Om)
                 acc = plant.acceleration(s)
                 sample = imu.sample(base + t, s, acc)
-                sensor = pack(mavlink.MAVLink_hil_sensor_message(*sample))
+                sensor = mavlink.MAVLink_hil_sensor_message(*sample)
                 if update or every_state or t - t_state >= STATE_KEEPALIVE_US:
                     t_state = t
-                    frames = [pack(state_message(base + t, meas.R_bar, meas.Omega_bar, s.p,
-                                                 s.v, (sample.xacc, sample.yacc, sample.zacc))),
-                              sensor]
+                    msgs = [state_message(base + t, meas.R_bar, meas.Omega_bar, s.p, s.v,
+                                          (sample.xacc, sample.yacc, sample.zacc)), sensor]
                 else:
-                    frames = [sensor]
+                    msgs = [sensor]
                 st.sensor_messages += 1
-                reply = self._exchange(frames, base + t)
+                reply = self._exchange(msgs, base + t)
                 c = reply.controls
                 new = (c[0], c[1], c[2], c[3])
                 if isfinite(new[0] + new[1] + new[2] + new[3]):
@@ -516,9 +519,13 @@ class LinkSession:
 
 def open_session(udp: str | None = None, tcp_listen: str | None = None,
                  options: BridgeOptions | None = None, tlog: str | None = None,
-                 stop: StopFlag | None = None, accept_timeout_s: float = 60.0) -> LinkSession:
+                 stop: StopFlag | None = None, accept_timeout_s: float = 60.0,
+                 key: bytes | None = None, impair: Impairment | None = None) -> LinkSession:
     """A session over ``udp`` ([HOST:]PORT of an fcu bound there; we send to it) or
-    ``tcp_listen`` ([HOST:]PORT to listen on for the fcu to connect, PX4 style)."""
+    ``tcp_listen`` ([HOST:]PORT to listen on for the fcu to connect, PX4 style). With a
+    signing ``key`` the plant signs every frame and drops frames with a bad or replayed
+    signature (fcu.signing). With ``impair`` (sitl.impair) the plant's side of the link is
+    impaired during the lockstep stream."""
     opt = options or BridgeOptions()
     writer = TlogWriter(tlog) if tlog else None
     try:
@@ -531,7 +538,9 @@ def open_session(udp: str | None = None, tcp_listen: str | None = None,
         else:
             raise ValueError("give udp=[HOST:]PORT or tcp_listen=[HOST:]PORT")
         link = open_link(ep, SYSTEM, COMPONENT, tlog=writer, name=str(ep),
-                         accept_timeout_s=accept_timeout_s)
+                         accept_timeout_s=accept_timeout_s, key=key)
+        if impair is not None and impair.any:
+            link.transport = ImpairedTransport(link.transport, impair)
     except (ValueError, LinkError):
         if writer is not None:
             writer.close()
@@ -601,6 +610,16 @@ def stop_fcu(proc: subprocess.Popen[str], timeout_s: float = 15.0) -> dict[str, 
     return json.loads(lines[-1]) if lines else {}
 
 
+def signing_flags(args: argparse.Namespace) -> list[str]:
+    """The --signing-key-* flags of args, for a child fcu (the key stays in its file or
+    variable)."""
+    if getattr(args, "signing_key_file", None):
+        return ["--signing-key-file", args.signing_key_file]
+    if getattr(args, "signing_key_env", None):
+        return ["--signing-key-env", args.signing_key_env]
+    return []
+
+
 def _free_udp_port() -> int:
     import socket
 
@@ -620,6 +639,7 @@ def fly_scenario(args: argparse.Namespace, sc: Any, opts: Any, run_all: Any) -> 
     from sitl.scenarios import ScenarioResult
 
     specs, labels, notes, extra = sc.build(opts, sc)
+    specs = with_faults(specs, getattr(args, "faults", None))
     for spec in specs:  # every check before the first flight: bad input, exit 2
         spec.validate()
         try:
@@ -630,6 +650,7 @@ def fly_scenario(args: argparse.Namespace, sc: Any, opts: Any, run_all: Any) -> 
                         configure=not args.no_configure, arm=not args.no_arm,
                         spin_s=max(0, args.spin_us) * 1e-6,
                         state_every_sample=args.state_every_sample)
+    key = signing.key_from_args(args)  # SigningKeyError is a ValueError: exit 2
     stop = StopFlag()
     stop.install()
     fcu_proc = None
@@ -637,10 +658,11 @@ def fly_scenario(args: argparse.Namespace, sc: Any, opts: Any, run_all: Any) -> 
     if args.spawn_fcu:
         port = _free_udp_port()
         udp = f"127.0.0.1:{port}"
-        fcu_proc = spawn_fcu(port)
+        fcu_proc = spawn_fcu(port, *signing_flags(args))
     try:
         sess = open_session(udp=udp, tcp_listen=args.tcp_listen, options=opt, tlog=args.tlog,
-                            stop=stop)
+                            stop=stop, key=key.key if key else None,
+                            impair=getattr(args, "impairment", None))
         try:
             for spec in specs:
                 sess.check(spec)

@@ -17,8 +17,11 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from fcu.control import Gains
+from fcu.signing import add_key_arguments
 from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
 from sitl.disturbance import KINDS as DIST_KINDS
+from sitl.faults import Faults, parse_fault, with_faults
+from sitl.impair import Impairment
 from sitl.navigation import KINDS as NAV_KINDS
 from sitl.plant import PlantConfig, PlantError
 from sitl.runner import RunError, RunResult, RunSpec, run, save_many
@@ -103,6 +106,23 @@ def build_parser() -> argparse.ArgumentParser:
     link.add_argument("--no-configure", action="store_true",
                       help="fly the fcu's own parameters and reference (no upload, no mode)")
     link.add_argument("--no-arm", action="store_true", help="do not arm the fcu")
+    add_key_arguments(link, "the plant")
+    imp = r.add_argument_group("fault injection (docs/reliability.md)")
+    imp.add_argument("--loss", type=float, default=0.0, metavar="PCT",
+                     help="over MAVLink: lose PCT %% of the datagrams each way (0-100)")
+    imp.add_argument("--dup", type=float, default=0.0, metavar="PCT",
+                     help="over MAVLink: duplicate PCT %% of them")
+    imp.add_argument("--reorder", type=float, default=0.0, metavar="PCT",
+                     help="over MAVLink: hold back PCT %% of the plant's datagrams so that "
+                     "later ones overtake them")
+    imp.add_argument("--delay-ms", type=float, default=0.0, metavar="MS",
+                     help="over MAVLink: delay the plant's datagrams by MS")
+    imp.add_argument("--jitter-ms", type=float, default=0.0, metavar="MS",
+                     help="over MAVLink: add a uniform random delay in [0, MS]")
+    imp.add_argument("--fault", action="append", default=[], metavar="KIND[:K=V,...]",
+                     help="plant-side fault (repeatable): dropout:t=,s= | gyro-stuck:t= | "
+                     "gyro-bias:dps=,t= | nav-error:deg=,t= | rotor:i=,cap=,t= | torque:x= "
+                     "(sitl/faults.py)")
     return p
 
 
@@ -202,6 +222,16 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Options]:
             if t < args.plant_step_ms:
                 raise CliError(f"--ts-ms {t:g}: Ts is smaller than the plant step "
                                f"{args.plant_step_ms:g} ms")
+    args.impairment = Impairment(args.loss, args.dup, args.reorder, args.delay_ms,
+                                 args.jitter_ms, args.seed)
+    try:
+        args.impairment.check()
+        args.faults = Faults(tuple(parse_fault(f) for f in args.fault))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.impairment.any and not (args.udp or args.tcp_listen or args.spawn_fcu):
+        raise CliError("--loss/--dup/--reorder/--delay-ms/--jitter-ms act on the MAVLink "
+                       "link: add --udp, --tcp-listen or --spawn-fcu")
     _check_output(args.out, "--out", (".npz",))
     _check_output(args.plot, "--plot", PLOT_SUFFIXES)
     opts = Options(vehicle=_vehicle(args.vehicle), ts_ms=ts, gains=gains, gains_source=source,
@@ -249,8 +279,10 @@ def _progress_runner(show_progress: bool) -> Callable[[str, list[RunSpec], list[
     return with_bar if show_progress else plain
 
 
-def _run_all(sc: Any, opts: Options, show_progress: bool) -> ScenarioResult:
+def _run_all(sc: Any, opts: Options, show_progress: bool, faults: Faults | None = None
+             ) -> ScenarioResult:
     specs, labels, notes, extra = sc.build(opts, sc)
+    specs = with_faults(specs, faults)
     for spec in specs:  # every check before the first step
         spec.validate()
     runs = _progress_runner(show_progress)(sc.name, specs, labels, run)
@@ -305,7 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             res = bridge.fly_scenario(args, sc, opts, _progress_runner(show))
         else:
-            res = _run_all(sc, opts, show)
+            res = _run_all(sc, opts, show, args.faults)
     except (CliError, ScenarioError, RunError, VehicleError, PlantError) as exc:
         sys.stderr.write(f"sitl: error: {exc}\n")
         return 2

@@ -29,13 +29,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from fcu.quat import Quat, mat_to_quat
 from fcu.vec import Mat3, Vec3, inv_sym, m3
 from fcu.vehicle import Vehicle
 
 #: Standard gravity, m/s^2.
 G0 = 9.80665
 
-Quat = tuple[float, float, float, float]
 Forces = tuple[float, float, float, float]
 
 #: Rotor geometry of PX4's quad X, in units of d = arm / sqrt(2): (x, y) in FRD and spin
@@ -117,35 +117,6 @@ class PlantState(NamedTuple):
     p: Vec3
     v: Vec3
     F: Forces
-
-
-def quat_to_mat(q: Quat) -> Mat3:
-    """Row-major R of a unit quaternion (w, x, y, z) (plain floats)."""
-    w, x, y, z = q
-    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
-            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
-
-
-def mat_to_quat(R: Mat3) -> Quat:
-    """Unit quaternion (w >= 0) of a row-major rotation matrix (Shepperd's method)."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    t = r00 + r11 + r22
-    if t > 0.0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    elif r00 >= r11 and r00 >= r22:
-        s = 2.0 * math.sqrt(max(1.0 + r00 - r11 - r22, 1e-300))
-        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    elif r11 >= r22:
-        s = 2.0 * math.sqrt(max(1.0 + r11 - r00 - r22, 1e-300))
-        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + r22 - r00 - r11, 1e-300))
-        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    sgn = -1.0 / n if q[0] < 0.0 else 1.0 / n
-    return (q[0] * sgn, q[1] * sgn, q[2] * sgn, q[3] * sgn)
 
 
 class Plant:

@@ -37,6 +37,7 @@ from fcu import design
 from fcu.control import Gains, GeometricLaw, RobustBounds, RobustLaw
 from fcu.controller import AttitudeController
 from fcu.mixer import QuadXMixer
+from fcu.quat import quat_to_mat
 from fcu.sampling import ZeroOrderHold
 from fcu.vec import EYE, ZERO, Mat3, Vec3
 from fcu.vehicle import Vehicle
@@ -45,7 +46,7 @@ from sitl.altitude import AltitudeHold, HoverThrust
 from sitl.disturbance import Disturbance
 from sitl.metrics import Ellipse, Outcome
 from sitl.navigation import Imu, Navigation
-from sitl.plant import Plant, PlantConfig, quat_to_mat
+from sitl.plant import Plant, PlantConfig
 from sitl.references import AttitudeHold, Reference
 
 #: Default spin limit, rad/s: well above every flight mode's Omega_max (750 deg/s).
@@ -88,6 +89,7 @@ class RunSpec:
     settle_fraction: float = 0.2
     gains_source: str = "given"
     notes: tuple[str, ...] = ()
+    faults: Any = None  # sitl.faults.Faults injected into the run, or None
 
     def validate(self) -> None:
         """Raise RunError (one line) for a spec that cannot run."""
@@ -183,6 +185,8 @@ def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> Ru
     ctrl = AttitudeController(law, QuadXMixer(veh.arm_m, veh.km_m, veh.fmax_n))
     nav = Navigation(spec.nav, spec.problem.kappa_max, spec.problem.chi_max, spec.seed)
     dist = Disturbance(spec.disturbance, bounds.deltaR, spec.seed)
+    if spec.faults is not None:
+        spec.faults.install(plant, nav, dist, spec.ts_us)
     imu = Imu(seed=spec.seed, g=cfg.g) if spec.imu else None
     ref = spec.reference
     if spec.altitude_hold:

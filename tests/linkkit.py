@@ -85,12 +85,14 @@ class Proc:
 
 
 @contextlib.contextmanager
-def process(args: Sequence[str], tmp: Path, name: str) -> Iterator[Proc]:
-    """Run ``python args...`` for the duration of the block; always reaped."""
+def process(args: Sequence[str], tmp: Path, name: str,
+            env: dict[str, str] | None = None) -> Iterator[Proc]:
+    """Run ``python args...`` for the duration of the block (``env``: extra environment
+    variables); always reaped."""
     out, err = tmp / f"{name}.out", tmp / f"{name}.err"
     with open(out, "wb") as fo, open(err, "wb") as fe:
         p = subprocess.Popen([PY, *args], stdout=fo, stderr=fe, stdin=subprocess.DEVNULL,
-                             cwd=tmp, env=ENV)
+                             cwd=tmp, env=ENV | (env or {}))
     proc = Proc(p, out, err)
     try:
         yield proc
@@ -105,13 +107,14 @@ class FcuPorts:
 
 
 @contextlib.contextmanager
-def fcu(tmp: Path, *extra: str, store: bool = True) -> Iterator[tuple[Proc, FcuPorts]]:
+def fcu(tmp: Path, *extra: str, store: bool = True, env: dict[str, str] | None = None
+        ) -> Iterator[tuple[Proc, FcuPorts]]:
     """An fcu process in lockstep on a free UDP port, sending its GCS link to another."""
     ports = FcuPorts(free_port(), free_port())
     args = ["-m", "fcu", "--udp", f"127.0.0.1:{ports.sim}", "--gcs", f"127.0.0.1:{ports.gcs}",
             "--telemetry-hz", "50", *extra]
     args += ["--param-store", str(tmp / "store.params")] if store else ["--no-param-store"]
-    with process(args, tmp, "fcu") as p:
+    with process(args, tmp, "fcu", env) as p:
         yield p, ports
 
 
@@ -133,12 +136,14 @@ class Peer:
     """The plant side of the lockstep contract, minimal: 1/51, sends to the fcu's port."""
 
     port: int
+    key: bytes | None = None  # MAVLink signing key (fcu.signing), or None
     link: Link = field(init=False)
     seen: list[Any] = field(default_factory=list)  # every message received, in order
 
     def __post_init__(self) -> None:
         self.link = Link(UdpTransport(bind=("127.0.0.1", 0), remote=("127.0.0.1", self.port),
-                                      learn=0), 1, 51, name="peer")
+                                      learn=0), 1, 51, name="peer", key=self.key,
+                         protected=frozenset())
 
     def recv(self, timeout_s: float) -> list[Any]:
         ms = self.link.poll(timeout_s, 0.0)
@@ -198,13 +203,14 @@ class Gcs:
     """A minimal ground station listening where the fcu sends (255/190)."""
 
     port: int
+    key: bytes | None = None  # MAVLink signing key (fcu.signing), or None
     link: Link = field(init=False)
     seen: list[Any] = field(default_factory=list)
     _cursor: int = 0
 
     def __post_init__(self) -> None:
         self.link = Link(UdpTransport(bind=("127.0.0.1", self.port), learn=1), 255, 190,
-                         name="gcs")
+                         name="gcs", key=self.key, protected=frozenset())
 
     def recv(self, timeout_s: float) -> list[Any]:
         ms = self.link.poll(timeout_s, 0.0)

@@ -15,9 +15,10 @@ import pytest
 
 from fcu import so3
 from fcu.mixer import QuadXMixer
+from fcu.quat import mat_to_quat, quat_to_mat
 from fcu.vec import m3
 from fcu.vehicle import thesis_vehicle
-from sitl.plant import G0, Plant, PlantConfig, PlantError, PlantState, mat_to_quat, quat_to_mat
+from sitl.plant import G0, Plant, PlantConfig, PlantError, PlantState
 
 VEH = thesis_vehicle()
 #: A full (non-diagonal) symmetric positive definite inertia, kg m^2.

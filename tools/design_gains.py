@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
-from fcu import design, parameters, paramfile
+from fcu import design, parameters, paramfile, signing
 from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
 from tools import gain_search as gs
 
@@ -80,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="upload the parameter set (what --out writes) to a running fcu: "
                    "udpin:HOST:PORT (listen where the fcu sends, e.g. udpin:127.0.0.1:14550), "
                    "udpout:HOST:PORT or tcp:HOST:PORT (tools/param-upload)")
+    signing.add_key_arguments(p, "--upload")
     return p
 
 
@@ -138,26 +139,8 @@ def problem_from_args(args: argparse.Namespace) -> tuple[design.DesignProblem, V
 # --------------------------------------------------------------------------------------------
 
 def param_values(d: gs.Design, veh: Vehicle, ts_ms: float) -> dict[str, float]:
-    """The fcu parameter set for a design on a vehicle at sample time ts_ms."""
-    p = d.problem
-    J = veh.J
-    v = parameters.defaults()
-    v.update({
-        "ATT_KR": d.kR, "ATT_KW": d.kW, "ATT_C": d.c, "ATT_TS_MS": ts_ms,
-        "ATT_MODE": parameters.MODE_CODES[p.mode.name],
-        "ATT_READING": parameters.READING_CODES[p.conventions.name],
-        "ATT_WMAX_DPS": math.degrees(p.mode.Omega_max),
-        "ATT_WDMAX_DPS": math.degrees(p.mode.Omegad_max),
-        "ATT_DWDMAX_DPS2": math.degrees(p.mode.dOmegad_max),
-        "ATT_DELTA_R": -1.0 if p.delta_r is None else p.delta_r,
-        "NAV_KAPPA_DEG": math.degrees(p.kappa_max), "NAV_CHI_DPS": math.degrees(p.chi_max),
-        "VEH_JXX": J[0, 0], "VEH_JYY": J[1, 1], "VEH_JZZ": J[2, 2],
-        "VEH_JXY": J[0, 1], "VEH_JXZ": J[0, 2], "VEH_JYZ": J[1, 2],
-        "VEH_LAM_MIN": p.lambda_min, "VEH_LAM_MAX": p.lambda_max,
-        "VEH_MASS": veh.mass_kg, "VEH_ARM": veh.arm_m, "VEH_FMAX": veh.fmax_n,
-        "VEH_KM": veh.km_m,
-    })
-    return {k: float(x) for k, x in v.items()}
+    """The full fcu parameter set for a design on a vehicle at sample time ts_ms."""
+    return parameters.defaults() | parameters.design_values(d.gains, ts_ms, d.problem, veh)
 
 
 def file_ts_ms(d: gs.Design) -> float:
@@ -301,7 +284,7 @@ def _write_outputs(args: argparse.Namespace, d: gs.Design, veh: Vehicle,
         if not args.json:
             print(f"wrote {args.out} ({args.format}, Ts {ts_ms:g} ms)", file=sys.stderr)
     if args.upload:
-        code = _upload(args.upload, param_values(d, veh, file_ts_ms(d)))
+        code = _upload(args.upload, param_values(d, veh, file_ts_ms(d)), args)
         if code:
             return code
     if args.plot:
@@ -316,8 +299,9 @@ def _write_outputs(args: argparse.Namespace, d: gs.Design, veh: Vehicle,
     return 0
 
 
-def _upload(endpoint: str, values: dict[str, float]) -> int:
-    """Upload a parameter set with tools.param_upload; 0, or the exit code of the failure."""
+def _upload(endpoint: str, values: dict[str, float], args: argparse.Namespace) -> int:
+    """Upload a parameter set with tools.param_upload (signed when the --signing-key-* flags
+    name a key); 0, or the exit code of the failure."""
     from fcu.link import LinkError
     from tools import param_upload
 
@@ -325,8 +309,13 @@ def _upload(endpoint: str, values: dict[str, float]) -> int:
     if why:
         return _fail(1, f"cannot upload: {why}")
     try:
+        key = signing.key_from_args(args)
+    except signing.SigningKeyError as exc:
+        return _fail(2, str(exc))
+    try:
         rep = param_upload.upload_to(endpoint, values,
-                                     log=lambda t: print(f"{PROG}: {t}", file=sys.stderr))
+                                     log=lambda t: print(f"{PROG}: {t}", file=sys.stderr),
+                                     key=key.key if key else None)
     except (ValueError, LinkError) as exc:
         return _fail(2, f"--upload {endpoint}: {exc}")
     for line in param_upload.describe(rep):

@@ -32,7 +32,7 @@ from typing import Any, NoReturn
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from fcu import parameters, paramfile
+from fcu import parameters, paramfile, signing
 from fcu.link import Link, LinkError, open_link, parse_endpoint
 
 PROG = "param-upload"
@@ -211,6 +211,8 @@ def _set_one(s: _Session, name: str, value: float, ptype: int, timeout_s: float,
                 res.reason = why
                 return res
     res.reason = f"no PARAM_VALUE answer after {res.attempts} tries"
+    if any("refused by signing" in t for t in s.texts):
+        res.reason += " (the fcu refuses our frames: it requires MAVLink signing with its key)"
     return res
 
 
@@ -272,12 +274,14 @@ def describe(rep: UploadReport) -> list[str]:
 
 def upload_to(endpoint: str, values: Mapping[str, float], target: tuple[int, int] = (1, 1),
               timeout_s: float = 0.5, retries: int = 5, heartbeat_timeout_s: float = 5.0,
-              log: Log | None = None) -> UploadReport:
-    """Open ``endpoint`` (ValueError/LinkError when it cannot be), upload, close."""
+              log: Log | None = None, key: bytes | None = None) -> UploadReport:
+    """Open ``endpoint`` (ValueError/LinkError when it cannot be), upload, close. With a
+    signing key every frame sent is signed, and received frames with a bad or replayed
+    signature are dropped (fcu.signing)."""
     ep = parse_endpoint(endpoint, "udpin")
     link = open_link(ep, GCS_SYSTEM, GCS_COMPONENT, name="gcs", learn=1,
                      connect_timeout_s=heartbeat_timeout_s,
-                     accept_timeout_s=heartbeat_timeout_s)
+                     accept_timeout_s=heartbeat_timeout_s, key=key)
     try:
         return upload(link, values, target, timeout_s, retries, heartbeat_timeout_s, log)
     finally:
@@ -312,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", type=float, default=10.0, metavar="S",
                    help="wait this long for the fcu's HEARTBEAT (default 10)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    signing.add_key_arguments(p, PROG)
     return p
 
 
@@ -339,8 +344,13 @@ def run(argv: list[str] | None = None) -> int:
         if not values:
             raise BadInput(f"{args.file}: no parameters in the file")
         try:
+            key = signing.key_from_args(args)
+        except signing.SigningKeyError as exc:
+            raise BadInput(str(exc)) from None
+        try:
             rep = upload_to(args.to, values, target, args.timeout, args.retries, args.wait,
-                            log=lambda t: print(f"{PROG}: {t}", file=sys.stderr))
+                            log=lambda t: print(f"{PROG}: {t}", file=sys.stderr),
+                            key=key.key if key else None)
         except (ValueError, LinkError) as exc:
             raise BadInput(str(exc)) from None
     except BadInput as exc:
