@@ -58,7 +58,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcu import parameters, signing
-from fcu.control import RobustBounds, attitude_errors
+from fcu.control import attitude_errors
 from fcu.link import Link, LinkError, open_link, parse_endpoint
 from fcu.quat import mat_to_quat, quat_to_mat
 from fcu.reference import RefMode
@@ -66,12 +66,10 @@ from fcu.sampling import ZeroOrderHold
 from fcu.tlog import TlogWriter
 from fcu.vec import ZERO, Vec3
 from sitl import runner
-from sitl.disturbance import Disturbance
 from sitl.faults import with_faults
 from sitl.impair import ImpairedTransport, Impairment
 from sitl.metrics import Outcome
-from sitl.navigation import Imu, Navigation
-from sitl.plant import Plant, PlantConfig
+from sitl.navigation import Imu
 from sitl.references import AttitudeHold, PitchFlips
 from sitl.runner import RunError, RunResult, RunSpec
 from tools import param_upload
@@ -386,18 +384,7 @@ class LinkSession:
         gc.collect()
         gc.freeze()  # no full collections of the long-lived objects during the run
         wall0 = time.perf_counter()
-        veh = spec.vehicle
-        cfg = PlantConfig.from_vehicle(veh, attitude_only=spec.attitude_only)
-        try:
-            cfg.check_can_lift()
-        except ValueError as exc:
-            raise RunError(str(exc)) from None
-        plant = Plant(cfg, spec.plant_step_us)
-        bounds = RobustBounds.for_design(spec.gains, spec.problem)
-        nav = Navigation(spec.nav, spec.problem.kappa_max, spec.problem.chi_max, spec.seed)
-        dist = Disturbance(spec.disturbance, bounds.deltaR, spec.seed)
-        if spec.faults is not None:
-            spec.faults.install(plant, nav, dist, spec.ts_us)
+        cfg, plant, bounds, nav, dist = runner.plant_side(spec)
         imu = Imu(seed=spec.seed, g=cfg.g)
         ref = spec.reference
         zoh = ZeroOrderHold(spec.ts_us)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from itertools import chain
 from operator import itemgetter
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -170,23 +170,41 @@ def build_law(spec: RunSpec) -> tuple[GeometricLaw, RobustBounds]:
     return RobustLaw(spec.gains, J, bounds), bounds
 
 
-def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> RunResult:
-    """Simulate one run. ``progress(done_steps, total_steps)`` is called now and then."""
-    spec.validate()
-    wall0 = time.perf_counter()
-    veh = spec.vehicle
-    cfg = PlantConfig.from_vehicle(veh, attitude_only=spec.attitude_only)
+class PlantSide(NamedTuple):
+    """The simulated world of a run: plant, navigation and disturbance, faults installed."""
+
+    cfg: PlantConfig
+    plant: Plant
+    bounds: RobustBounds
+    nav: Navigation
+    dist: Disturbance
+
+
+def plant_side(spec: RunSpec) -> PlantSide:
+    """Build a run's plant, navigation model and disturbance (seeded) with its faults
+    installed; the same for the in-process runner and the MAVLink bridge."""
+    cfg = PlantConfig.from_vehicle(spec.vehicle, attitude_only=spec.attitude_only)
     try:
         cfg.check_can_lift()
     except ValueError as exc:
         raise RunError(str(exc)) from None
     plant = Plant(cfg, spec.plant_step_us)
-    law, bounds = build_law(spec)
-    ctrl = AttitudeController(law, QuadXMixer(veh.arm_m, veh.km_m, veh.fmax_n))
+    bounds = RobustBounds.for_design(spec.gains, spec.problem)
     nav = Navigation(spec.nav, spec.problem.kappa_max, spec.problem.chi_max, spec.seed)
     dist = Disturbance(spec.disturbance, bounds.deltaR, spec.seed)
     if spec.faults is not None:
         spec.faults.install(plant, nav, dist, spec.ts_us)
+    return PlantSide(cfg, plant, bounds, nav, dist)
+
+
+def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Simulate one run. ``progress(done_steps, total_steps)`` is called now and then."""
+    spec.validate()
+    wall0 = time.perf_counter()
+    veh = spec.vehicle
+    cfg, plant, _, nav, dist = plant_side(spec)
+    law, bounds = build_law(spec)
+    ctrl = AttitudeController(law, QuadXMixer(veh.arm_m, veh.km_m, veh.fmax_n))
     imu = Imu(seed=spec.seed, g=cfg.g) if spec.imu else None
     ref = spec.reference
     if spec.altitude_hold:
