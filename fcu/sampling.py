@@ -11,7 +11,7 @@ class ZeroOrderHold:
     """Decides when a sampled controller with period ``ts_us`` (integer us) must update."""
 
     def __init__(self, ts_us: int) -> None:
-        if not isinstance(ts_us, int) or ts_us <= 0:
+        if isinstance(ts_us, bool) or not isinstance(ts_us, int) or ts_us <= 0:
             raise ValueError(f"Ts = {ts_us!r} us: expected a positive whole number of us")
         self.ts_us = ts_us
         self.next_us: int | None = None  # next multiple of Ts at which to update
