@@ -420,13 +420,9 @@ class LinkSession:
                 t = j * s_us
                 R = quat_to_mat(s.q)
                 Om = s.Omega
-                if not (isfinite(sum(R)) and isfinite(Om[0] + Om[1] + Om[2])):
-                    stopped, stop_reason = Outcome.NAN, f"non-finite state at t = {t / 1e6:g} s"
-                    break
-                if Om[0] * Om[0] + Om[1] * Om[1] + Om[2] * Om[2] > spin2:
-                    stopped = Outcome.DIVERGED
-                    stop_reason = (f"|Omega| above the spin limit {math.degrees(spec.spin_limit):g}"
-                                   f" deg/s at t = {t / 1e6:g} s")
+                lost = runner.state_lost(R, Om, t, spin2)
+                if lost is not None:
+                    stopped, stop_reason = lost
                     break
                 update = zoh.due(t)
                 if update or meas is None:

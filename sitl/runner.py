@@ -197,6 +197,18 @@ def plant_side(spec: RunSpec) -> PlantSide:
     return PlantSide(cfg, plant, bounds, nav, dist)
 
 
+def state_lost(R: Mat3, Omega: Vec3, t_us: int, spin2: float) -> tuple[Outcome, str] | None:
+    """Why a run must stop at t_us: a non-finite attitude R or rate Omega (NAN), or
+    |Omega|^2 above spin2 (rad^2/s^2, DIVERGED); None while the state is fine."""
+    if not (math.isfinite(sum(R)) and math.isfinite(Omega[0] + Omega[1] + Omega[2])):
+        return Outcome.NAN, f"non-finite state at t = {t_us / 1e6:g} s"
+    if Omega[0] * Omega[0] + Omega[1] * Omega[1] + Omega[2] * Omega[2] > spin2:
+        return Outcome.DIVERGED, (f"|Omega| above the spin limit "
+                                  f"{math.degrees(math.sqrt(spin2)):g} deg/s at "
+                                  f"t = {t_us / 1e6:g} s")
+    return None
+
+
 def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> RunResult:
     """Simulate one run. ``progress(done_steps, total_steps)`` is called now and then."""
     spec.validate()
@@ -229,9 +241,8 @@ def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> Ru
     chunk = max(1, n_steps // 200)
     step, due, measure, tick = plant.step_fn, zoh.due, nav.measure, ctrl.tick
     f_from_u, ref_at, thrust = plant.forces_from_controls, ref.at, thrust_src.thrust
-    dist_at, isfinite = dist.at, math.isfinite
+    dist_at = dist.at
     hold, height_ref = spec.altitude_hold, ref.height_setpoint
-    spin_dps = math.degrees(spec.spin_limit)
     next_t = 0  # the ZOH's next sample time: a cheap local test before asking it
     n_done = 0
     # The loop allocates only tuples (no reference cycles): reference counting frees them,
@@ -245,14 +256,9 @@ def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> Ru
                 next_t = zoh.next_us
                 R = quat_to_mat(s.q)
                 Om = s.Omega
-                if not (isfinite(R[0] + R[4] + R[8] + R[2] + R[6])
-                        and isfinite(Om[0] + Om[1] + Om[2])):
-                    stopped, stop_reason = Outcome.NAN, f"non-finite state at t = {t / 1e6:g} s"
-                    break
-                if Om[0] * Om[0] + Om[1] * Om[1] + Om[2] * Om[2] > spin2:
-                    stopped = Outcome.DIVERGED
-                    stop_reason = (f"|Omega| above the spin limit {spin_dps:g} deg/s at "
-                                   f"t = {t / 1e6:g} s")
+                lost = state_lost(R, Om, t, spin2)
+                if lost is not None:
+                    stopped, stop_reason = lost
                     break
                 meas = measure(R, Om)
                 cmd = ref_at(t)
