@@ -21,6 +21,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from fcu.design.lambert import lambert_w0  # re-exported: design.lambert_w0, scipy's W0
 from fcu.math.units import DEG  # re-exported: design.DEG
 
 ArrayLike = float | np.ndarray
@@ -247,47 +248,8 @@ def ts_max_from(L: np.ndarray, T: np.ndarray, c1: np.ndarray, c2: np.ndarray,
         ok = (c1 > 0) & (c2 > 0) & (c3 > 0) & (c4 > 0) & (L > 0) & (T > 0)
         K = np.where(ok, (c3 / c4) * np.sqrt(np.abs(c1 / c2)) / (L * T), np.nan)
         LK = np.where(ok, L * K, 0.0)
-        ts = _w0(LK) / np.where(ok, L, 1.0)
+        ts = lambert_w0(LK) / np.where(ok, L, 1.0)
     return np.where(ok, ts, np.nan)
-
-
-def _w0(x: np.ndarray) -> np.ndarray:
-    """W0 for TsMAX: scipy's lambertw, imported on first use (``import fcu`` and the fcu's
-    import chain load no scipy); ``lambert_w0`` where scipy is not installed. The gain search
-    (fcu.design.search, SLSQP) is sensitive to last-bit differences in its objective, so the
-    design numbers keep scipy's W0 wherever scipy exists."""
-    try:
-        from scipy.special import lambertw
-    except ImportError:  # pragma: no cover - scipy is a dependency; this keeps fcu flying
-        return lambert_w0(x)
-    return np.real(lambertw(x, 0))
-
-
-def lambert_w0(x: ArrayLike) -> np.ndarray:
-    """The principal branch W0 of the Lambert function (w e^w = x, w >= -1) for real
-    x >= -1/e, elementwise; NaN below -1/e or for NaN. Halley's iteration from log1p(x)
-    (x >= 0) or the branch-point series (x < 0), to machine precision (a few ulp of scipy's
-    lambertw: tests/unit/test_kernels.py). Plain numpy: TsMAX's fallback without scipy.
-    """
-    x = np.asarray(x, dtype=float)
-    with np.errstate(all="ignore"):
-        ok = np.isfinite(x) & (x >= -math.exp(-1.0))
-        xs = np.where(ok, x, 0.0)
-        p = np.sqrt(np.maximum(2.0 * (math.e * xs + 1.0), 0.0))
-        w = np.where(xs >= 0.0, np.log1p(xs), -1.0 + p - p * p / 3.0 + (11.0 / 72.0) * p ** 3)
-        for _ in range(64):  # bounded: cubic convergence takes a handful of steps
-            ew = np.exp(w)
-            f = w * ew - xs
-            wp1 = w + 1.0
-            den = ew * wp1 - (w + 2.0) * f / (2.0 * wp1)
-            step = np.where((f != 0.0) & (den != 0.0) & np.isfinite(den), f / den, 0.0)
-            w_new = w - step
-            done = np.all(np.abs(step) <= 4e-16 * np.maximum(np.abs(w_new), 1e-300))
-            w = w_new
-            if done:
-                break
-    out = np.where(ok, w, np.nan)
-    return out if out.ndim else np.float64(out)
 
 
 def ts_max(kR: ArrayLike, kW: ArrayLike, c: ArrayLike, p: DesignProblem) -> np.ndarray:
