@@ -37,10 +37,11 @@ from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
 from sitl.disturbance import KINDS as DIST_KINDS
 from sitl.estimation import STAND_S
 from sitl.faults import Faults, parse_fault, with_faults
+from sitl.kernel_run import RUNNERS, fly, runner_for
 from sitl.lossy_link import Impairment
 from sitl.navigation import KINDS as NAV_KINDS
 from sitl.plant import PlantConfig, PlantError
-from sitl.runner import RunError, RunResult, RunSpec, run, save_many
+from sitl.runner import RunError, RunResult, RunSpec, save_many
 from sitl.scenarios import SCENARIOS, Options, Scenario, ScenarioError, ScenarioResult
 from sitl.scenarios import get as get_scenario
 
@@ -123,6 +124,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--record-every", type=int, default=1, metavar="N",
                    help="--out keeps every N-th plant sample (default 1: all)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--runner", choices=RUNNERS, default="auto",
+                   help="in-process runner: auto (default: the compiled single-vehicle kernel "
+                   "when numba is installed and the run is in its scope (attitude only, a "
+                   "constant attitude command, nav none/random/bias, no faults, no IMU), else "
+                   "the reference loop), kernel (refused, exit 2, when out of scope) or "
+                   "reference; the same results either way, the JSON's 'runner' says which "
+                   "and why (sitl/kernel_run.py)")
     link = r.add_argument_group(
         "over MAVLink (lockstep with an fcu process, PX4 simulator API; see docs/architecture.md)")
     where = link.add_mutually_exclusive_group()
@@ -332,6 +340,9 @@ def prepare(args: argparse.Namespace) -> tuple[Scenario, Options]:
         args.faults = Faults(tuple(parse_fault(f) for f in args.fault))
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    if args.runner != "auto" and over_link(args):
+        raise CliError(f"--runner {args.runner} is for in-process runs: over the link the fcu "
+                       "flies the controller")
     if args.impairment.any and not over_link(args):
         raise CliError("--loss/--dup/--reorder/--delay-ms/--jitter-ms/--outage act on the MAVLink "
                        "link: add --udp, --tcp-listen or --spawn-fcu")
@@ -392,15 +403,21 @@ def _progress_runner(show_progress: bool) -> Callable[[str, list[RunSpec], list[
     return with_bar if show_progress else plain
 
 
-def _run_all(sc: Scenario, opts: Options, show_progress: bool, faults: Faults | None = None
-             ) -> ScenarioResult:
-    """``sitl run`` in-process: every spec checked, then flown one by one."""
+def _run_all(sc: Scenario, opts: Options, show_progress: bool, faults: Faults | None = None,
+             runner: str = "auto") -> ScenarioResult:
+    """``sitl run`` in-process: every spec checked and given its runner (``--runner``,
+    sitl.kernel_run.runner_for), then flown one by one."""
     plan = sc.plan(opts)
     specs = with_faults(plan.specs, faults)
     for spec in specs:  # every check before the first step
         spec.validate()
+    runners = {id(spec): runner_for(spec, runner) for spec in specs}
+
+    def run_one(spec: RunSpec, progress: Callable[[int, int], None] | None) -> RunResult:
+        return fly(spec, progress, runners[id(spec)])
+
     return plan.result(sc.name, _progress_runner(show_progress)(sc.name, specs,
-                                                                list(plan.labels), run))
+                                                                list(plan.labels), run_one))
 
 
 def over_link(args: argparse.Namespace) -> bool:
@@ -492,7 +509,7 @@ def execute(args: argparse.Namespace, sc: Scenario, opts: Options, show_progress
     """Fly what ``prepare`` made of ``sitl run``'s flags: over the link or in-process."""
     if over_link(args):
         return fly_scenario(args, sc, opts, show_progress)
-    return _run_all(sc, opts, show_progress, args.faults)
+    return _run_all(sc, opts, show_progress, args.faults, getattr(args, "runner", "auto"))
 
 
 def exit_code(exc: BaseException) -> int | None:

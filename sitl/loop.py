@@ -395,6 +395,15 @@ def record_arrays(states: list[PlantState], dist: list[Vec3], ticks: list[Update
     if dist:
         d = np.array(dist, dtype=float)
         a["DeltaM"] = np.vstack([d, d[-1:]])
+    add_tick_arrays(a, ticks, imu)
+    return a
+
+
+def add_tick_arrays(a: dict[str, np.ndarray], ticks: list[UpdateRecord], imu: list[ImuSample]
+                    ) -> None:
+    """Add the ``tick_*`` histories (one row per controller update), the held commands
+    ``F_cmd`` on the plant grid ``a["t_us"]`` and the ``imu_*`` samples to the plant-grid
+    arrays ``a`` (record_arrays' second half: also used by sitl.kernel_run)."""
     m = len(ticks)
 
     def tick(name: str, *shape: int) -> np.ndarray:
@@ -428,8 +437,7 @@ def record_arrays(states: list[PlantState], dist: list[Vec3], ticks: list[Update
         idx = np.searchsorted(a["tick_t_us"], a["t_us"], side="right") - 1
         a["F_cmd"] = fc[np.clip(idx, 0, m - 1)]
     else:
-        a["F_cmd"] = np.zeros((n, 4))
+        a["F_cmd"] = np.zeros((len(a["t_us"]), 4))
     if imu:
         for j, nm in enumerate(ImuSample._fields):
             a[f"imu_{nm}"] = np.array([x[j] for x in imu])
-    return a

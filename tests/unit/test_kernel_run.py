@@ -1,0 +1,159 @@
+"""``sitl run`` on the compiled kernel (sitl.kernel_run) gives the reference runner's result.
+
+For every kind of run in the kernels' scope (navigation random/bias/none, disturbances
+none/constant/random, both laws, several Ts and plant steps, motor lag, a run that diverges,
+runs stopped at once by a NaN or a spin above the limit), ``run_kernel`` and
+``sitl.runner.run`` return the same arrays, bit for bit (same keys, dtypes, shapes and
+bytes), and the same summary but for the wall time. Then the routing of ``--runner``: auto
+takes the kernel in scope and says why not otherwise, ``kernel`` out of scope is one line on
+stderr and exit 2, and a replay that disagrees with the kernel's history is an error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fcu.math.laws import Gains, RobustBounds
+from fcu.vehicle import thesis_vehicle
+from sitl import cli, kernel_run
+from sitl import scenarios as sc
+from sitl.disturbance import Disturbance
+from sitl.runner import RunError, RunResult, RunSpec, run
+
+pytest.importorskip("numba")
+
+VEH = thesis_vehicle()
+
+
+def _spec(scenario: str = "stabilize", **kw: Any) -> RunSpec:
+    kw.setdefault("duration_s", 1.5)
+    return sc.get(scenario).plan(sc.Options(vehicle=VEH, **kw)).specs[0]
+
+
+def _same(ref: RunResult, ker: RunResult) -> None:
+    """Bit-equal arrays, equal summaries (wall time and runner aside), equal outcomes."""
+    assert list(ker.arrays) == list(ref.arrays)
+    for k, a in ref.arrays.items():
+        b = ker.arrays[k]
+        assert (b.dtype, b.shape) == (a.dtype, a.shape), k
+        assert b.tobytes() == a.tobytes(), k
+    drop = ("wall_seconds", "runner")
+    assert {k: v for k, v in ker.summary.items() if k not in drop} == \
+        {k: v for k, v in ref.summary.items() if k not in drop}
+    assert ker.outcome is ref.outcome
+    assert ker.ellipse == ref.ellipse
+
+
+def _spin_along_disturbance(spec: RunSpec, dps: float) -> RunSpec:
+    b = RobustBounds.for_design(spec.gains, spec.problem)
+    d = Disturbance("constant", b.deltaR, spec.seed).at(0)
+    n = math.sqrt(sum(x * x for x in d))
+    return replace(spec, Omega0=tuple(math.radians(dps) * x / n for x in d))
+
+
+CASES: dict[str, Any] = {
+    "random nav, robust, 10 ms": lambda: _spec(),
+    "bias nav, random torque, geometric": lambda: _spec(nav="bias", disturbance="random",
+                                                         law="geometric"),
+    "no nav, constant torque, 30 ms, 1 ms step": lambda: _spec(
+        nav="none", disturbance="constant", ts_ms=(30.0,), plant_step_ms=1.0),
+    "Ts 1 ms, 0.25 ms step": lambda: _spec(ts_ms=(1.0,), plant_step_ms=0.25, duration_s=0.5),
+    "Ts 4.5 ms not a multiple of the step": lambda: _spec(ts_ms=(4.5,), plant_step_ms=1.0),
+    "Ts 100 ms, seed 7, given gains": lambda: _spec(ts_ms=(100.0,), seed=7, duration_s=3.0,
+                                                    gains=Gains(0.336, 0.155, 0.0118)),
+    "acrobatic design, random torque": lambda: _spec(mode="acrobatic", ts_ms=(4.0,),
+                                                     disturbance="random"),
+    "motor lag": lambda: replace(_spec(), vehicle=replace(VEH, motor_tau_s=0.02)),
+    "diverging (tiny gains)": lambda: _spin_along_disturbance(_spec(
+        duration_s=2.0, gains=Gains(1e-4, 1e-4, 1e-7), law="geometric",
+        disturbance="constant", nav="none"), 1999.0),
+    "NaN from the start": lambda: replace(_spec(), R0=(math.nan,) * 9),
+    "spin above the limit at once": lambda: replace(_spec(), Omega0=(math.radians(2500.0),
+                                                                     0.0, 0.0)),
+    "overflow within the first step": lambda: replace(_spec(), Omega0=(1e200, 0.0, 0.0)),
+}
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_kernel_run_is_the_reference_run(name: str) -> None:
+    spec = CASES[name]()
+    assert kernel_run.runner_for(spec) == "kernel"
+    _same(run(spec), kernel_run.run_kernel(spec))
+
+
+def test_the_cases_cover_the_outcomes() -> None:
+    """The matrix above is not all one outcome: it has runs that end early and runs that
+    diverge, so the stop handling of the replay is exercised."""
+    outs = {n: run(CASES[n]()) for n in ("NaN from the start", "spin above the limit at once",
+                                         "diverging (tiny gains)")}
+    assert outs["NaN from the start"].outcome.value == "NAN"
+    assert outs["spin above the limit at once"].outcome.value == "DIVERGED"
+    assert outs["spin above the limit at once"].summary["stop_reason"]
+    assert outs["diverging (tiny gains)"].outcome.value == "DIVERGED"
+
+
+def test_auto_routes_out_of_scope_runs_to_the_reference_and_says_why() -> None:
+    stick = _spec("stick")
+    assert kernel_run.runner_for(stick, "auto") == "reference: 6 DOF / altitude hold"
+    assert kernel_run.runner_for(_spec("flip"), "auto") == "reference: a time-varying reference"
+    assert kernel_run.runner_for(_spec(), "reference") == "reference: --runner reference"
+    with pytest.raises(RunError, match="--runner kernel: the compiled kernel does not fly"):
+        kernel_run.runner_for(stick, "kernel")
+    res = kernel_run.fly(_spec(duration_s=0.2), None, kernel_run.runner_for(_spec(), "auto"))
+    assert res.summary["runner"] == "kernel"
+
+
+def test_a_replay_that_disagrees_with_the_kernel_is_an_error() -> None:
+    from sitl.campaign import batch
+
+    spec = _spec(duration_s=0.3)
+    _, hist = batch.fly_one(spec)
+    with pytest.raises(kernel_run.KernelReplayError):
+        kernel_run.replay(spec, hist[:-7])  # as if the kernel had stopped between updates
+    with pytest.raises(kernel_run.KernelReplayError):
+        kernel_run.replay(spec, hist[:-20])  # ... or at an update where the state is fine
+
+
+def test_sitl_run_reports_its_runner(capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["run", "stabilize", "--duration", "0.3", "--quiet", "--json"]
+    assert cli.main(base) == 0
+    kern = json.loads(capsys.readouterr().out)
+    assert kern["runner"] == "kernel"
+    assert cli.main([*base, "--runner", "reference"]) == 0
+    ref = json.loads(capsys.readouterr().out)
+    assert ref["runner"] == "reference: --runner reference"
+    drop = ("wall_seconds", "runner")
+    assert {k: v for k, v in kern.items() if k not in drop} == \
+        {k: v for k, v in ref.items() if k not in drop}
+    assert cli.main(["run", "stick", "--duration", "0.3", "--quiet", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runner"] == "reference: 6 DOF / altitude hold"
+
+
+def test_runner_kernel_out_of_scope_is_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["run", "stick", "--duration", "0.3", "--quiet", "--runner", "kernel"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err.count("\n") == 1 and err.startswith("sitl: error: --runner kernel:")
+    assert cli.main(["run", "stabilize", "--runner", "kernel", "--udp", "127.0.0.1:9"]) == 2
+    assert "--runner kernel is for in-process runs" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", "stabilize", "--runner", "fast"])
+    assert exc.value.code == 2
+
+
+def test_npz_outputs_are_the_same_on_both_runners(tmp_path: Any) -> None:
+    for r in ("kernel", "reference"):
+        assert cli.main(["run", "stabilize", "--duration", "0.3", "--quiet", "--runner", r,
+                         "--out", str(tmp_path / f"{r}.npz")]) == 0
+    a, b = np.load(tmp_path / "kernel.npz"), np.load(tmp_path / "reference.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        if k != "summary_json":
+            assert a[k].tobytes() == b[k].tobytes(), k
