@@ -7,7 +7,8 @@ runs them, and summarises. Decisions where the thesis is silent or ambiguous:
   (psi, theta, phi) = (yaw, pitch, roll): a 45 deg roll, R0 = exp(45 deg e1). (It also matches
   "similar to the attitude seen in Figure 7.9", a visibly tilted craft; both readings start
   45 deg from Rd = I.) The "20 deg/s pitching angular velocity" is Omega0 = (0, 20 deg/s, 0).
-- Gains "as the thesis chose them": best_for_ts(mode, Ts) (fcu.design.search) for
+- Gains "as the thesis chose them": best_for_ts(mode, Ts) (fcu.design.search, through the
+  disk cache of sitl.design_cache: a warm run does not search) for
   1 ms <= Ts <= the mode's TsMAX ceiling; below 1 ms the 1 ms design (Fig 7.10 draws only the
   1, 10, 20 and 30 ms ellipses; 0.5 ms is the near-continuous reference of the 1 ms run);
   beyond the ceiling, the design for the largest of the thesis's Ts = 1, 10, 20, 30 ms that
@@ -43,13 +44,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from fcu.design import bounds as design
-from fcu.design import search as gain_search
 from fcu.design.bounds import MODES, Conventions, DesignProblem, Reading
 from fcu.design.search import Design, InfeasibleError
 from fcu.math import so3
 from fcu.math.laws import Gains
 from fcu.math.vec import ZERO, m3
 from fcu.vehicle import Vehicle
+from sitl import design_cache
 from sitl.estimation import STAND_S, uses_estimator
 from sitl.references import (
     AttitudeHold,
@@ -195,12 +196,12 @@ def problem_for(vehicle: Vehicle, mode: str, reading: str = "thesis") -> DesignP
 
 @functools.lru_cache(maxsize=64)
 def _ceiling(p: DesignProblem) -> Design:
-    return gain_search.ceiling(p)
+    return design_cache.design("ceiling", p)  # fcu.design.search.ceiling, cached on disk
 
 
 @functools.lru_cache(maxsize=256)
 def _best(p: DesignProblem, ts_ms: float) -> Design:
-    return gain_search.best_for_ts(p, ts_ms * 1e-3)
+    return design_cache.design("best_for_ts", p, ts_ms * 1e-3)  # search.best_for_ts
 
 
 def thesis_design(p: DesignProblem, ts_ms: float) -> tuple[Design, str, list[str]]:

@@ -21,7 +21,6 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
 
 from fcu.design import bounds as design
 from fcu.design.bounds import DesignProblem, Evaluation
@@ -36,6 +35,14 @@ F_RANGE = (1e-4, 1.0 - 1e-6)
 #: A sample-time bound to search with instead of TsMAX (5.16): (kR, kW, c, problem) -> s,
 #: vectorised, NaN where it does not exist (e.g. fcu.design.sampled's sound bound).
 TsFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, DesignProblem], np.ndarray]
+
+
+def _minimize(*args: Any, **kwargs: Any) -> Any:
+    """scipy.optimize.minimize, imported on the first search: importing this module (the
+    Design type, cached designs: sitl.design_cache) loads no scipy."""
+    from scipy.optimize import minimize
+
+    return minimize(*args, **kwargs)
 
 
 class InfeasibleError(ValueError):
@@ -209,18 +216,18 @@ def _refine(obj: _Objective, x0: np.ndarray, kind: str, target: float | None) ->
         assert target is not None
         lt = math.log(target)
         cons = [{"type": "ineq", "fun": lambda x: obj.log_ts(x) - lt}]
-        res = minimize(obj.error, x0, method="SLSQP", bounds=_BOUNDS, constraints=cons,
+        res = _minimize(obj.error, x0, method="SLSQP", bounds=_BOUNDS, constraints=cons,
                        options=opts)
     elif kind == "error":
         assert target is not None
         cons = [{"type": "ineq", "fun": lambda x: (target - obj.error(x)) / target}]
-        res = minimize(lambda x: -obj.log_ts(x), x0, method="SLSQP", bounds=_BOUNDS,
+        res = _minimize(lambda x: -obj.log_ts(x), x0, method="SLSQP", bounds=_BOUNDS,
                        constraints=cons, options=opts)
     elif kind == "ceiling":
-        res = minimize(lambda x: -obj.log_ts(x), x0, method="SLSQP", bounds=_BOUNDS,
+        res = _minimize(lambda x: -obj.log_ts(x), x0, method="SLSQP", bounds=_BOUNDS,
                        options=opts)
     else:
-        res = minimize(obj.error, x0, method="SLSQP", bounds=_BOUNDS, options=opts)
+        res = _minimize(obj.error, x0, method="SLSQP", bounds=_BOUNDS, options=opts)
     return np.asarray(res.x, dtype=float)
 
 
@@ -383,7 +390,7 @@ def ceiling_with(p: DesignProblem, ts_fn: TsFunction, grid: Grid = Grid(), start
         def f(y: np.ndarray) -> float:
             return -obj.log_ts(np.clip(y, lo, hi))
 
-        res = minimize(f, x, method="Nelder-Mead",
+        res = _minimize(f, x, method="Nelder-Mead",
                        options={"xatol": 1e-7, "fatol": 1e-10, "maxiter": 3000})
         y = np.clip(np.asarray(res.x, dtype=float), lo, hi)
         if _feasible(obj, y, "ceiling", None) and f(y) < f(x):
@@ -490,7 +497,7 @@ def best_for_ts_on_slice(p: DesignProblem, ts_s: float, c: float, n: int = 60,
         e = design.evaluate(10.0 ** x[0], 10.0 ** x[1], c, p)
         return math.log(float(e.ts_max)) - math.log(ts_s) if bool(e.admissible) else -_BIG
 
-    res = minimize(err, x0, method="SLSQP", bounds=list(zip(lo, hi, strict=True)),
+    res = _minimize(err, x0, method="SLSQP", bounds=list(zip(lo, hi, strict=True)),
                    constraints=[{"type": "ineq", "fun": log_ts}],
                    options={"maxiter": 200, "ftol": 1e-12})
     x = res.x if (log_ts(res.x) >= -1e-6 and err(res.x) <= err(x0)) else x0
