@@ -28,13 +28,35 @@ from typing import Any
 
 import numpy as np
 
+from fcu.math.laws import RobustLaw
+from fcu.math.mixer import QuadXMixer
 from fcu.math.quat import quat_to_mat
 from fcu.math.sampling import ZeroOrderHold
-from fcu.math.vec import ZERO
-from sitl.loop import Flight, Halt, add_tick_arrays, end_state_lost, plant_side, state_lost
+from fcu.math.vec import ZERO, inv_sym
+from sitl.altitude import HoverThrust
+from sitl.loop import (
+    TICK_SHAPES,
+    Flight,
+    Halt,
+    add_tick_arrays,
+    add_tick_columns,
+    end_state_lost,
+    plant_side,
+    state_lost,
+)
 from sitl.metrics import Outcome
 from sitl.plant import PlantState
-from sitl.runner import RunError, RunResult, RunSpec, finish_run, run, side_for
+from sitl.references import AttitudeHold
+from sitl.runner import (
+    InProcessSide,
+    RunError,
+    RunResult,
+    RunSpec,
+    build_law,
+    finish_run,
+    run,
+    side_for,
+)
 
 #: ``--runner`` choices.
 RUNNERS = ("auto", "kernel", "reference")
@@ -90,7 +112,7 @@ def run_kernel(spec: RunSpec, progress: Progress | None = None) -> RunResult:
         progress(0, n_steps)
     wall0 = time.perf_counter()
     _, hist = batch.fly_one(spec)
-    flight = replay(spec, hist, wall0)
+    flight = (replay_compiled if compiled_replay_fits(spec) else replay)(spec, hist, wall0)
     if progress is not None:
         progress(n_steps, n_steps)
     return finish_run(spec, *flight)
@@ -200,6 +222,97 @@ def replay(spec: RunSpec, hist: np.ndarray, wall0: float | None = None) -> Fligh
         a.update(extra())
     info = getattr(side, "info", None)
     return Flight(a, world.bounds, stopped, stop_reason, wall, {} if info is None else info())
+
+
+def compiled_replay_fits(spec: RunSpec) -> bool:
+    """Whether sitl.kernels.ticks replays spec's controller side: the in-process side on
+    the navigation model (none/random/bias), hover thrust, a constant attitude command,
+    attitude only, no faults, no IMU. Other sides are replayed in CPython (``replay``)."""
+    return (side_for(spec) is InProcessSide and spec.nav in ("none", "random", "bias")
+            and isinstance(spec.reference, AttitudeHold) and spec.attitude_only
+            and not spec.altitude_hold and spec.faults is None and not spec.imu)
+
+
+def replay_compiled(spec: RunSpec, hist: np.ndarray, wall0: float | None = None) -> Flight:
+    """``replay`` for a spec that ``compiled_replay_fits``, in one compiled loop over the
+    updates (sitl.kernels.ticks): the same Flight, to the bit."""
+    from sitl.kernels import ticks
+
+    if wall0 is None:
+        wall0 = time.perf_counter()
+    if not compiled_replay_fits(spec):
+        raise RunError("the compiled replay flies the in-process side on the navigation "
+                       "model only")
+    world = plant_side(spec)
+    cfg, plant, nav = world.cfg, world.plant, world.nav
+    law, b = build_law(spec)
+    robust = isinstance(law, RobustLaw)
+    J = tuple(law.J)
+    Ji = tuple(law.J_inv) if robust else inv_sym(J)  # type: ignore[attr-defined]
+    veh = spec.vehicle
+    mixer = QuadXMixer(veh.arm_m, veh.km_m, veh.fmax_n)
+    cmd = spec.reference.at(0)  # AttitudeHold: one command for every t
+    h = spec.plant_step_us
+    n_steps = spec.duration_us // h
+    n = len(hist)
+    if not 1 <= n <= n_steps + 1:
+        raise KernelReplayError(f"a history of {n} samples for {n_steps} plant steps")
+    s0 = plant.initial_state(spec.R0, spec.Omega0, spec.p0)
+    n_upd = -(-spec.duration_us // spec.ts_us) + 1
+    out, F_app = ticks.buffers(n_upd, n)
+    thrust = float(HoverThrust(cfg).T)
+    k0, k1 = nav.key
+    m, code, k_end = ticks.replay(
+        np.ascontiguousarray(hist), n, spec.ts_us, h, n_steps, nav.kind_code, k0, k1,
+        nav.kappa_max, nav.chi_max, tuple(cmd.Rd), tuple(cmd.Omega_d), tuple(cmd.dOmega_d),
+        J, tuple(Ji), robust, spec.gains.kR, spec.gains.kW, spec.gains.c, b.deltaR, b.deltaE,
+        b.a, thrust, mixer.fmax, mixer._k_rp, mixer._k_yaw, cfg.motor_tau > 0.0,
+        plant._lag_full, tuple(s0.F), spec.spin_limit ** 2, out, F_app)
+    n_flown = n_steps + 1 if code == ticks.STOP_NONE else k_end + 1
+    if code < 0 or n_flown != n:
+        raise KernelReplayError(f"the kernel flew {n} samples, the replay {n_flown}")
+    stopped: Outcome | None = None
+    stop_reason = ""
+    row = hist[min(k_end, n - 1)].tolist()
+    q, Om = tuple(row[:4]), tuple(row[4:])
+    if code in (ticks.STOP_NAN_STATE, ticks.STOP_SPIN):
+        lost = state_lost(quat_to_mat(q), Om, k_end * h, spec.spin_limit ** 2)
+        if lost is None:
+            raise KernelReplayError(f"the compiled replay stopped at sample {k_end} on a "
+                                    "state sitl.loop.state_lost accepts")
+        stopped, stop_reason = lost
+    elif code == ticks.STOP_NAN_CONTROL:  # InProcessSide's Halt
+        stopped, stop_reason = Outcome.NAN, f"non-finite control at t = {k_end * h / 1e6:g} s"
+    else:
+        last = PlantState(q, Om, s0.p, s0.v, s0.F)
+        stopped, stop_reason = end_state_lost(last, spec.spin_limit ** 2) or (None, "")
+    wall = time.perf_counter() - wall0
+    a = _plant_arrays(spec, world, hist, F_app)
+    add_tick_columns(a, _columns(out[:m], h, ticks.COLUMNS, thrust, cmd.Rd))
+    return Flight(a, world.bounds, stopped, stop_reason, wall, {})
+
+
+def _columns(out: np.ndarray, h_us: int, layout: tuple[tuple[str, int], ...], thrust: float,
+             Rd: tuple[float, ...]) -> dict[str, np.ndarray]:
+    """sitl.loop.add_tick_columns' columns from the compiled replay's rows (``layout``:
+    name and width of each column of ``out``) and the constant thrust (N) and command."""
+    m = len(out)
+    cols: dict[str, np.ndarray] = {}
+    i = 0
+    for name, width in layout:
+        cols[name] = out[:, i:i + width]
+        i += width
+    c: dict[str, np.ndarray] = {}
+    for name, shape in TICK_SHAPES.items():
+        if name == "thrust":
+            c[name] = np.full(m, thrust)
+        elif name == "Rd":
+            c[name] = np.broadcast_to(np.array(Rd, dtype=float).reshape(3, 3), (m, 3, 3)).copy()
+        else:
+            c[name] = np.ascontiguousarray(cols[name]).reshape(m, *shape)
+    c["saturated"] = cols["saturated"][:, 0] != 0.0
+    c["t_us"] = cols["t_us"][:, 0].astype(np.int64)  # whole us, exact in a float
+    return c
 
 
 def _plant_arrays(spec: RunSpec, world: Any, hist: np.ndarray, F_app: np.ndarray

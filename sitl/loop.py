@@ -401,43 +401,54 @@ def record_arrays(states: list[PlantState], dist: list[Vec3], ticks: list[Update
 
 def add_tick_arrays(a: dict[str, np.ndarray], ticks: list[UpdateRecord], imu: list[ImuSample]
                     ) -> None:
-    """Add the ``tick_*`` histories (one row per controller update), the held commands
-    ``F_cmd`` on the plant grid ``a["t_us"]`` and the ``imu_*`` samples to the plant-grid
-    arrays ``a`` (record_arrays' second half: also used by sitl.kernel_run)."""
+    """Add the ``tick_*`` histories of the records (one row per controller update), the held
+    commands ``F_cmd`` on the plant grid ``a["t_us"]`` and the ``imu_*`` samples to the
+    plant-grid arrays ``a`` (record_arrays' second half)."""
     m = len(ticks)
 
     def tick(name: str, *shape: int) -> np.ndarray:
         return np.array(list(map(attrgetter(name), ticks)), dtype=float).reshape(m, *shape)
 
-    def sensed(name: str, *shape: int) -> np.ndarray:
-        return tick(f"sensed.{name}", *shape)
+    cols = {"t_us": np.array(list(map(attrgetter("t_us"), ticks)), dtype=np.int64)}
+    for name, shape in TICK_SHAPES.items():
+        cols[name] = tick(f"sensed.{name}" if name in Measurement._fields else name, *shape)
+    cols["saturated"] = np.array(list(map(attrgetter("saturated"), ticks)), dtype=bool)
+    add_tick_columns(a, cols)
+    if imu:
+        for j, nm in enumerate(ImuSample._fields):
+            a[f"imu_{nm}"] = np.array([x[j] for x in imu])
 
-    a["tick_t_us"] = np.array(list(map(attrgetter("t_us"), ticks)), dtype=np.int64)
+
+#: The float columns of the controller updates (UpdateRecord's fields; sensed.* by their
+#: own names) and the shape of one row.
+TICK_SHAPES: dict[str, tuple[int, ...]] = {
+    "R": (3, 3), "Omega": (3,), "R_bar": (3, 3), "Omega_bar": (3,), "phi": (3,), "chi": (3,),
+    "eR_bar": (3,), "eW_bar": (3,), "Psi_bar": (), "torque": (3,), "F_mix": (4,),
+    "controls": (4,), "thrust": (), "Rd": (3, 3), "F_cmd": (4,)}
+
+
+def add_tick_columns(a: dict[str, np.ndarray], c: dict[str, np.ndarray]) -> None:
+    """Add the ``tick_*`` arrays and the held commands ``F_cmd`` on the plant grid
+    ``a["t_us"]`` from columns ``c`` of the controller updates: ``t_us`` (int64), the
+    TICK_SHAPES floats and ``saturated`` (bool); also used by sitl.kernel_run."""
+    a["tick_t_us"] = c["t_us"]
     a["tick_t_s"] = a["tick_t_us"] / 1e6
-    a["_R_tick"] = tick("R", 3, 3)
-    a["tick_Omega"] = tick("Omega", 3)
-    a["_R_bar"] = sensed("R_bar", 3, 3)
-    a["tick_Omega_bar"] = sensed("Omega_bar", 3)
-    a["tick_phi"] = sensed("phi", 3)
-    a["tick_chi"] = sensed("chi", 3)
-    a["tick_eR_bar"] = tick("eR_bar", 3)
-    a["tick_eW_bar"] = tick("eW_bar", 3)
-    a["tick_Psi_bar"] = tick("Psi_bar")
-    a["tick_torque"] = tick("torque", 3)
-    a["tick_F_mix"] = tick("F_mix", 4)
-    a["tick_controls"] = tick("controls", 4)
-    a["tick_thrust"] = tick("thrust")
-    a["_R_tick_d"] = tick("Rd", 3, 3)
-    a["tick_saturated"] = np.array(list(map(attrgetter("saturated"), ticks)), dtype=bool)
+    a["_R_tick"] = c["R"]
+    for name in ("Omega", "Omega_bar"):
+        a[f"tick_{name}"] = c[name]
+    a["_R_bar"] = c["R_bar"]
+    for name in ("phi", "chi", "eR_bar", "eW_bar", "Psi_bar", "torque", "F_mix", "controls",
+                 "thrust"):
+        a[f"tick_{name}"] = c[name]
+    a["_R_tick_d"] = c["Rd"]
+    a["tick_saturated"] = c["saturated"]
     # Rotor force commands held over [t_k, t_k+1) (F = Fmax u^2 of the controls: the ZOH
     # output); the final sample repeats the last one.
-    fc = tick("F_cmd", 4)
+    fc = c["F_cmd"]
     a["tick_F_cmd"] = fc
+    m = len(fc)
     if m:
         idx = np.searchsorted(a["tick_t_us"], a["t_us"], side="right") - 1
         a["F_cmd"] = fc[np.clip(idx, 0, m - 1)]
     else:
         a["F_cmd"] = np.zeros((len(a["t_us"]), 4))
-    if imu:
-        for j, nm in enumerate(ImuSample._fields):
-            a[f"imu_{nm}"] = np.array([x[j] for x in imu])

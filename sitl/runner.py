@@ -260,8 +260,16 @@ def run(spec: RunSpec, progress: Callable[[int, int], None] | None = None) -> Ru
 
 
 def quat_of_R(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N,4), w-first with w >= 0, of rotation matrices (N,3,3)."""
-    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    """Unit quaternions (N,4), w-first with w >= 0, of rotation matrices (N,3,3). Row by row:
+    N copies of one matrix (a held command) are converted once, with the same bits."""
+    R = np.ascontiguousarray(R, dtype=float).reshape(-1, 3, 3)
+    bits = R.reshape(len(R), 9).view(np.int64)
+    if len(R) > 1 and bool(np.all(bits == bits[0])):
+        return np.repeat(_quat_of_R(R[:1]), len(R), axis=0)
+    return _quat_of_R(R)
+
+
+def _quat_of_R(R: np.ndarray) -> np.ndarray:
     tr = np.einsum("nii->n", R)
     d = np.stack([tr, R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=-1)
     k = np.argmax(d, axis=1)

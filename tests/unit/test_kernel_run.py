@@ -4,7 +4,9 @@ For every kind of run in the kernels' scope (navigation random/bias/none, distur
 none/constant/random, both laws, several Ts and plant steps, motor lag, a run that diverges,
 runs stopped at once by a NaN or a spin above the limit), ``run_kernel`` and
 ``sitl.runner.run`` return the same arrays, bit for bit (same keys, dtypes, shapes and
-bytes), and the same summary but for the wall time. Then the routing of ``--runner``: auto
+bytes), and the same summary but for the wall time: with the compiled replay of the
+controller updates (sitl.kernels.ticks) and with the interpreted one (any controller side).
+Then the routing of ``--runner``: auto
 takes the kernel in scope and says why not otherwise, ``kernel`` out of scope is one line on
 stderr and exit 2, and a replay that disagrees with the kernel's history is an error.
 """
@@ -23,8 +25,9 @@ from fcu.math.laws import Gains, RobustBounds
 from fcu.vehicle import thesis_vehicle
 from sitl import cli, kernel_run
 from sitl import scenarios as sc
+from sitl.campaign import batch
 from sitl.disturbance import Disturbance
-from sitl.runner import RunError, RunResult, RunSpec, run
+from sitl.runner import RunError, RunResult, RunSpec, finish_run, run
 
 pytest.importorskip("numba")
 
@@ -85,7 +88,11 @@ CASES: dict[str, Any] = {
 def test_the_kernel_run_is_the_reference_run(name: str) -> None:
     spec = CASES[name]()
     assert kernel_run.runner_for(spec) == "kernel"
-    _same(run(spec), kernel_run.run_kernel(spec))
+    assert kernel_run.compiled_replay_fits(spec)
+    ref = run(spec)
+    _same(ref, kernel_run.run_kernel(spec))  # the compiled replay (sitl.kernels.ticks)
+    _, hist = batch.fly_one(spec)  # and the interpreted one, which any side can use
+    _same(ref, finish_run(spec, *kernel_run.replay(spec, hist)))
 
 
 def test_the_cases_cover_the_outcomes() -> None:
@@ -110,15 +117,28 @@ def test_auto_routes_out_of_scope_runs_to_the_reference_and_says_why() -> None:
     assert res.summary["runner"] == "kernel"
 
 
-def test_a_replay_that_disagrees_with_the_kernel_is_an_error() -> None:
-    from sitl.campaign import batch
-
+@pytest.mark.parametrize("how", ["replay", "replay_compiled"])
+def test_a_replay_that_disagrees_with_the_kernel_is_an_error(how: str) -> None:
+    replay = getattr(kernel_run, how)
     spec = _spec(duration_s=0.3)
     _, hist = batch.fly_one(spec)
     with pytest.raises(kernel_run.KernelReplayError):
-        kernel_run.replay(spec, hist[:-7])  # as if the kernel had stopped between updates
+        replay(spec, hist[:-7])  # as if the kernel had stopped between updates
     with pytest.raises(kernel_run.KernelReplayError):
-        kernel_run.replay(spec, hist[:-20])  # ... or at an update where the state is fine
+        replay(spec, hist[:-20])  # ... or at an update where the state is fine
+    with pytest.raises(kernel_run.KernelReplayError):
+        replay(spec, hist[:1])  # a one-sample history for a run that flies on
+    stopped = replace(spec, R0=(math.nan,) * 9)
+    hist[0, 0] = math.nan  # a full history that the reference loop stops at once
+    with pytest.raises(kernel_run.KernelReplayError):
+        replay(stopped, hist)
+
+
+def test_the_compiled_replay_is_for_the_navigation_model_side_only() -> None:
+    assert not kernel_run.compiled_replay_fits(_spec(nav="estimator", stand_s=0.0))
+    assert not kernel_run.compiled_replay_fits(_spec("flip"))
+    with pytest.raises(RunError, match="compiled replay"):
+        kernel_run.replay_compiled(_spec("stick"), np.zeros((1, 7)))
 
 
 def test_sitl_run_reports_its_runner(capsys: pytest.CaptureFixture[str]) -> None:
