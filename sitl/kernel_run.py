@@ -10,8 +10,11 @@ model's counter-based draws (4.2)-(4.5), the reference, sitl.runner's side: thru
 fcu.math.controller tick, mixer, actuator model), so the tick_* histories, the held
 commands, the applied rotor forces (clipped commands, or the exact first-order motor lag
 of sitl.plant.rk4_step) and the disturbance torques are the reference run's; then
-sitl.runner.finish_run makes the summary. Cost: the controller side only (one call per
-update instead of one RK4 step per plant sample).
+sitl.runner.finish_run makes the summary. Two replays give the same Flight: ``replay`` in
+CPython drives whatever side sitl.runner.side_for gives; ``replay_compiled`` runs the
+navigation-model side (sitl.runner.InProcessSide on nav none/random/bias) in one compiled
+loop (sitl.kernels.ticks: the same functions, registered with numba), about 20x faster, and
+is the one ``run_kernel`` takes when it fits.
 
 Routing (``runner_for``): the kernel when every check of sitl.campaign.batch.unsupported
 passes (numba installed, a spec in the kernels' scope), else the reference runner; the
