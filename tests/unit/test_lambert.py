@@ -77,6 +77,20 @@ def test_random_arguments_over_the_domain_give_scipy_s_bits() -> None:
     assert np.allclose(w * np.exp(w), x[:1000], rtol=1e-14, atol=1e-300)
 
 
+def test_the_python_float_path_gives_the_same_bits() -> None:
+    """A few arguments (the searches' scalar evaluations) go through Python floats."""
+    rng = np.random.default_rng(12)
+    x = np.concatenate([rng.uniform(-math.exp(-1.0), 1.5, 3000),
+                        np.exp(rng.uniform(math.log(1.5), math.log(1e300), 1000)),
+                        [0.0, -0.0, 1.0, 0.5, 2.0, -0.36787944117144233, math.inf, math.nan,
+                         -1.0]])
+    one_by_one = np.array([lambert.lambert_w0(v) for v in x])
+    assert len(x) > lambert.FLOAT_PATH_MAX
+    assert np.array_equal(_bits(one_by_one), _bits(lambert.lambert_w0(x)))
+    small = x[:lambert.FLOAT_PATH_MAX]
+    assert np.array_equal(_bits(lambert.lambert_w0(small)), _bits(_scipy_w0(small)))
+
+
 def test_outside_the_domain_is_nan() -> None:
     assert np.all(np.isnan(lambert.lambert_w0(np.array([-1.0, -0.368, math.nan, -math.inf]))))
     assert isinstance(lambert.lambert_w0(0.5), np.float64)
