@@ -156,6 +156,23 @@ def test_sitl_run_reports_its_runner(capsys: pytest.CaptureFixture[str]) -> None
     assert json.loads(capsys.readouterr().out)["runner"] == "reference: 6 DOF / altitude hold"
 
 
+@pytest.mark.parametrize("args", [["ts-sweep", "--ts-ms", "1,10,75"],
+                                  ["random-gains", "--random-gains", "2", "--disturbance",
+                                   "random"]])
+def test_multi_run_scenarios_agree_on_both_runners(args: list[str],
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    drop = ("wall_seconds", "runner")
+    out = {}
+    for r in ("auto", "reference"):
+        assert cli.main(["run", *args, "--duration", "0.4", "--quiet", "--json",
+                         "--runner", r]) == 0
+        out[r] = json.loads(capsys.readouterr().out)
+    assert {run["runner"] for run in out["auto"]["runs"]} == {"kernel"}
+    for a, b in zip(out["auto"]["runs"], out["reference"]["runs"], strict=True):
+        assert {k: v for k, v in a.items() if k not in drop} == \
+            {k: v for k, v in b.items() if k not in drop}
+
+
 def test_runner_kernel_out_of_scope_is_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["run", "stick", "--duration", "0.3", "--quiet", "--runner", "kernel"]) == 2
     out, err = capsys.readouterr()
