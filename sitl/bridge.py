@@ -493,6 +493,8 @@ class LinkSession:
                 elif mid == ID_ACK and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                     result = int(m.result)
             if result is not None:
+                if result == mavlink.MAV_RESULT_ACCEPTED:  # nothing to explain: no grace
+                    return result, texts
                 # the STATUSTEXT that explains a refusal may follow the ACK: a short grace
                 for m in self.link.poll(0.02, 0.0):
                     if m._header.msgId == ID_STATUSTEXT:
@@ -642,7 +644,9 @@ class LinkSession:
             return sides[-1]
 
         try:
-            flight = simulate(spec, side_for, progress, acyclic=False)
+            # acyclic: a lockstep round trip allocates no reference cycles (a run leaves
+            # nothing for gc.collect), so the collector can sleep over the loop
+            flight = simulate(spec, side_for, progress, acyclic=True)
         except BaseException:
             self.stats.wall_link_s += time.perf_counter() - wall0
             raise

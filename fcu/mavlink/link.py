@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcu.mavlink import codec
 from fcu.mavlink.signing import PROTECTED, SigningStats, Verifier, enable_outgoing, stamp
 from fcu.mavlink.tlog import TlogWriter
 
@@ -169,7 +170,19 @@ class FrameParser:
                     self.log.append(bytes(m.get_msgbuf()))
 
     def datagram(self, data: bytes, out: list[Any]) -> None:
-        """Parse one datagram on its own; append its valid MAVLink 2 messages to out."""
+        """Parse one datagram on its own; append its valid MAVLink 2 messages to out.
+
+        Without signing, the leading frames that fcu.mavlink.codec takes (the lockstep's
+        messages, well formed) are decoded there; pymavlink parses the rest of the datagram
+        from the first frame the codec does not take, as it would have from the start."""
+        if self.verifier is None:
+            n0 = len(out)
+            o = codec.decode_frames(data, out, self.log)
+            if o:
+                self.stats.frames_in += len(out) - n0
+                if o == len(data):
+                    return
+                data = data[o:]
         try:
             self._sort(self.mav.parse_buffer(data), out)
         except Exception:  # pymavlink raises on some malformed input even when robust
@@ -225,6 +238,10 @@ class UdpTransport:
         s.setblocking(False)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock = s
+        # readiness without a failing recvfrom (a raised BlockingIOError costs about 3x a
+        # zero-timeout poll): checked before every read
+        self._ready = select.poll()
+        self._ready.register(s.fileno(), select.POLLIN)
         if self.remote is not None:
             self.remote = (socket.gethostbyname(self.remote[0]), self.remote[1])
         self._targets: tuple[tuple[str, int], ...] = self._compute_targets()
@@ -251,7 +268,10 @@ class UdpTransport:
         s = self.sock
         assert s is not None
         st = parser.stats
+        ready = self._ready.poll
         for _ in range(_MAX_DATAGRAMS):
+            if not ready(0):  # nothing to read (POLLERR of an ICMP error counts as ready)
+                return
             try:
                 data, addr = s.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -281,6 +301,7 @@ class UdpTransport:
 
     def close(self) -> None:
         if self.sock is not None:
+            self._ready.unregister(self.sock.fileno())
             self.sock.close()
             self.sock = None
 
@@ -434,10 +455,13 @@ class Link:
     def pack(self, msg: Any) -> bytes:
         """The frame of one message (advances the sequence number)."""
         mav = self.mav
+        seq = mav.seq
         if self.verifier is not None:
             stamp(mav)
-        buf = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
+            buf = msg.pack(mav)
+        else:  # unsigned: the hot messages by fcu.mavlink.codec (the same bytes)
+            buf = codec.pack(msg, seq, mav.srcSystem, mav.srcComponent) or msg.pack(mav)
+        mav.seq = (seq + 1) & 0xFF
         return bytes(buf)
 
     def send(self, msg: Any) -> None:
