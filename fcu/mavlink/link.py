@@ -135,6 +135,9 @@ class FrameParser:
         # when a list: the raw frame of every valid MAVLink 2 message parsed, in arrival
         # order, those refused by signing included (for the tlog: Link.recv)
         self.log: list[bytes] | None = None
+        # decode the lockstep's messages with fcu.mavlink.codec (unsigned links); False:
+        # pymavlink for every frame (the reference the codec's tests compare with)
+        self.fast = True
 
     def _reset(self) -> None:
         m = self.mav
@@ -175,7 +178,7 @@ class FrameParser:
         Without signing, the leading frames that fcu.mavlink.codec takes (the lockstep's
         messages, well formed) are decoded there; pymavlink parses the rest of the datagram
         from the first frame the codec does not take, as it would have from the start."""
-        if self.verifier is None:
+        if self.fast and self.verifier is None:
             n0 = len(out)
             o = codec.decode_frames(data, out, self.log)
             if o:
