@@ -82,8 +82,7 @@ FLAG_LOCKSTEP = 1
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _PAD12 = (0.0,) * 12
 HIL_ACT = mavlink.MAVLink_hil_actuator_controls_message
-_perf_ns = time.perf_counter_ns  # the tick's clocks, looked up once
-_mono_ns = time.monotonic_ns
+_perf_ns = time.perf_counter_ns  # the tick's clock, looked up once
 
 
 @dataclass
@@ -328,7 +327,7 @@ class FlightLoop:
         if self.gate.sensor(m):
             self.t_now_us = t
             if imu.sample(m, highres):
-                now = self.last_sensor_ns = _mono_ns()
+                now = self.last_sensor_ns = self.gate.last_stream_ns  # its arrival
                 est = imu.est
                 if est.aligned:
                     self.health.last_good_ns = now

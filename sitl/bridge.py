@@ -699,6 +699,8 @@ class LinkSide:
         self._reset_bit = FIELDS_RESET if self._estimator else 0  # the first sample of a run
         self._base = base_us
         self._u: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        # (u, the rotor forces F = Fmax u^2 of u (N)): recomputed only when u changes
+        self._F_of = (self._u, self._plant.forces_from_controls(self._u))
         self._t_state = -STATE_KEEPALIVE_US
         self._every_state = sess.opt.state_every_sample
         self._ts_us = spec.ts_us
@@ -838,6 +840,8 @@ class LinkSide:
         new = (c[0], c[1], c[2], c[3])
         if math.isfinite(new[0] + new[1] + new[2] + new[3]):
             self._u = new
+            if new != self._F_of[0]:  # held between the fcu's updates: F once per new u
+                self._F_of = (new, plant.forces_from_controls(new))
         else:
             st.bad_replies += 1
         if not reply.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
@@ -847,7 +851,7 @@ class LinkSide:
             if st.disarmed_replies == 1:
                 sess.opt.log(f"the fcu answers disarmed (t = {t_us / 1e6:g} s)")
         u = self._u
-        F_cmd = plant.forces_from_controls(u)
+        F_cmd = self._F_of[1]
         if fresh:
             e = attitude_errors(sensed.R_bar, sensed.Omega_bar, cmd)
             T, M = plant.wrench(F_cmd)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable
-from operator import attrgetter
+from operator import attrgetter, itemgetter
 from typing import Any
 
 from fastcrc.crc16 import mcrf4xx
@@ -64,11 +64,21 @@ class Layout:
         if len(arrays) > 1:
             raise ValueError(f"{cls.msgname}: more than one array field")
         self.array: tuple[int, int] | None = arrays[0] if arrays else None
-        # decode, as MAVLink.decode: constructor field i is the unpacked item at ``tip``
-        # (``L`` items for an array, as a list)
+        # decode, as MAVLink.decode: constructor field i is the unpacked item at
+        # sum(lengths[:orders[i]]), or the lengths[orders[i]] items from there (an array, as
+        # a list); ``identity``: the unpacked tuple is already in the constructor's order
         lens = cls.lengths
-        self.plan = tuple((sum(lens[:o]), lens[o]) for o in cls.orders)
-        self.identity = self.array is None and list(cls.orders) == list(range(len(cls.orders)))
+        at = [(name, sum(lens[:o]), lens[o]) for name, o in zip(self.names, cls.orders,
+                                                                  strict=True)]
+        self.identity = self.array is None and [a[1] for a in at] == list(range(len(at)))
+        scalars = [(name, tip) for name, tip, n in at if n == 1]
+        self.scalar_names = tuple(name for name, _ in scalars)
+        self.scalars: Callable[[tuple[Any, ...]], tuple[Any, ...]] = itemgetter(
+            *(tip for _, tip in scalars))
+        arr = [(name, slice(tip, tip + n)) for name, tip, n in at if n > 1]
+        self.array_field: tuple[str, slice] | None = arr[0] if arr else None
+        if len(scalars) < 2:  # itemgetter of one index returns the item, not a tuple
+            raise ValueError(f"{cls.msgname}: fewer than two scalar fields")
         sample = cls(*[[0] * alen[f] if alen[f] else 0 for f in cls.fieldnames])
         # what the constructor sets besides the fields, less what ``message`` sets itself
         self.template = {k: v for k, v in vars(sample).items()
@@ -102,12 +112,16 @@ class Layout:
         else:
             t = self.struct.unpack(frame[HEADER_LEN:HEADER_LEN + mlen]
                                    + self.zeros[mlen:])
-        if not self.identity:
-            t = tuple(t[tip] if n == 1 else list(t[tip:tip + n]) for tip, n in self.plan)
         m = _new(self.cls)
         d = m.__dict__
         d.update(self.template)
-        d.update(zip(self.names, t, strict=True))
+        if self.identity:
+            d.update(zip(self.names, t, strict=True))
+        else:
+            d.update(zip(self.scalar_names, self.scalars(t), strict=True))
+            if self.array_field is not None:
+                name, part = self.array_field
+                d[name] = list(t[part])
         buf = bytearray(frame)
         d["_msgbuf"] = buf
         d["_payload"] = buf[6:-2]  # sic: MAVLink.decode slices from 6
