@@ -3,13 +3,18 @@
 Each UDP datagram is parsed on its own with ``MAVLink.parse_buffer`` (never byte by byte): the
 parser's state is reset after every datagram, so a corrupt or truncated frame costs only its
 own datagram, never the valid frames of the next one (docs/architecture.md, lockstep rule 6).
+Without signing, the lockstep's hot messages are packed and decoded by fcu.mavlink.codec (fixed
+struct layouts, the same bytes and fields as pymavlink's); from the first frame the codec does
+not take, the rest of the datagram is pymavlink's.
 TCP is a byte stream: a frame split across reads is kept until the rest arrives. Parsing is robust
 (pymavlink's ``robust_parsing``): bad CRCs, unknown message ids and garbage come back as
 BAD_DATA, which is counted by kind (``LinkStats``) and dropped; so are MAVLink 1 frames (the
 project speaks MAVLink 2 only).
 
-Sockets are non-blocking. ``Link.poll`` spins on the socket for up to ``spin_s`` (about
-1 ms: a blocked process takes 35-50 us to wake on this VM) and then waits in ``select``.
+Sockets are non-blocking; a UDP socket is read only when a zero-timeout ``poll`` says it is
+readable (a failing ``recvfrom`` raises, which costs about three such polls). ``Link.poll``
+spins on the socket for up to ``spin_s`` (about 1 ms: a blocked process takes 35-50 us to wake
+on this VM) and then waits in ``select``.
 Between two empty polls it calls ``sched_yield``: when the peer process runs on the same
 core, a pure spin would keep it off the core for a whole scheduler slice (measured here: a
 few thousand round trips per second instead of tens of thousands).
