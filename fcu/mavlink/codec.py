@@ -30,9 +30,8 @@ from pymavlink.dialects.v20 import common as mavlink
 _V2 = mavlink.PROTOCOL_MARKER_V2
 HEADER_LEN = mavlink.HEADER_LEN_V2  # 10 bytes: magic .. msgid
 FRAME_MIN = HEADER_LEN + 2  # a header and the CRC
-_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_HEAD = struct.Struct("<BBBBBB")  # after the magic byte: len, incompat, compat, seq, sys, comp
 _CRC = struct.Struct("<H")
-_CRC_INIT = 0xFFFF
 #: The messages the fast path packs and decodes (the lockstep round trip's).
 HOT = (mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_highres_imu_message,
        mavlink.MAVLink_hil_state_quaternion_message,
@@ -52,6 +51,7 @@ class Layout:
         self.cls = cls
         self.msg_id: int = cls.id
         self.crc_extra = bytes((cls.crc_extra,))
+        self.id3 = cls.id.to_bytes(3, "little")  # the header's last three bytes
         self.struct: struct.Struct = cls.unpacker
         self.size: int = cls.unpacker.size
         self.zeros = bytes(self.size)
@@ -84,25 +84,24 @@ class Layout:
         self.template = {k: v for k, v in vars(sample).items()
                          if k not in self.names and k not in _DECODED}
 
-    def payload(self, msg: Any) -> bytes | None:
-        """The full (untruncated) payload of msg; None when its array field does not have
+    def pack(self, msg: Any, seq: int, system: int, component: int) -> bytes | None:
+        """The unsigned MAVLink 2 frame of msg, as ``MAVLink_message._pack``: the payload's
+        trailing zero bytes dropped (at least one kept), CRC-16/MCRF4XX over the header after
+        the magic byte, the payload and CRC_EXTRA. None when the array field does not have
         exactly its length (pymavlink's own pack then says what is wrong)."""
         v = self.get(msg)
-        if self.array is None:
-            return self.struct.pack(*v)
-        i, n = self.array
-        a = v[i]
-        return self.struct.pack(*v[:i], *a, *v[i + 1:]) if len(a) == n else None
-
-    def frame(self, payload: bytes, seq: int, system: int, component: int) -> bytes:
-        """The unsigned MAVLink 2 frame of a full payload, as ``MAVLink_message._pack``:
-        trailing zero bytes dropped (at least one kept), CRC with CRC_EXTRA."""
+        arr = self.array
+        if arr is None:
+            payload = self.struct.pack(*v)
+        else:
+            i, n = arr
+            a = v[i]
+            if len(a) != n:
+                return None
+            payload = self.struct.pack(*v[:i], *a, *v[i + 1:])
         body = payload.rstrip(b"\x00") or payload[:1]
-        mid = self.msg_id
-        head = _HEADER.pack(_V2, len(body), 0, 0, seq, system, component, mid & 0xFFFF,
-                            mid >> 16)
-        crc = mcrf4xx(self.crc_extra, mcrf4xx(body, mcrf4xx(head[1:], _CRC_INIT)))
-        return head + body + _CRC.pack(crc)
+        x = _HEAD.pack(len(body), 0, 0, seq, system, component) + self.id3 + body
+        return b"\xfd" + x + _CRC.pack(mcrf4xx(self.crc_extra, mcrf4xx(x)))
 
     def message(self, frame: bytes, mlen: int, crc: int) -> Any:
         """The message of a checked frame (header, payload of mlen <= size bytes, CRC), with
@@ -112,13 +111,12 @@ class Layout:
         else:
             t = self.struct.unpack(frame[HEADER_LEN:HEADER_LEN + mlen]
                                    + self.zeros[mlen:])
-        m = _new(self.cls)
-        d = m.__dict__
-        d.update(self.template)
+        d = self.template.copy()
+        # (the unpacked tuple has one item per name: strict would only re-check the struct)
         if self.identity:
-            d.update(zip(self.names, t, strict=True))
+            d.update(zip(self.names, t, strict=False))
         else:
-            d.update(zip(self.scalar_names, self.scalars(t), strict=True))
+            d.update(zip(self.scalar_names, self.scalars(t), strict=False))
             if self.array_field is not None:
                 name, part = self.array_field
                 d[name] = list(t[part])
@@ -127,6 +125,8 @@ class Layout:
         d["_payload"] = buf[6:-2]  # sic: MAVLink.decode slices from 6
         d["_crc"] = crc
         d["_header"] = _Header(self.msg_id, 0, frame[3], mlen, frame[4], frame[5], frame[6])
+        m = _new(self.cls)
+        m.__dict__ = d
         return m
 
 
@@ -140,12 +140,7 @@ def pack(msg: Any, seq: int, system: int, component: int) -> bytes | None:
     instance with these ids and sequence number and signing off; None when msg is not one of
     HOT (or cannot be packed exactly here): pack it with pymavlink."""
     lay = BY_CLASS.get(type(msg))
-    if lay is None:
-        return None
-    payload = lay.payload(msg)
-    if payload is None:
-        return None
-    return lay.frame(payload, seq, system, component)
+    return None if lay is None else lay.pack(msg, seq, system, component)
 
 
 def decode_frames(data: bytes, out: list[Any], log: list[bytes] | None = None) -> int:
@@ -168,7 +163,7 @@ def decode_frames(data: bytes, out: list[Any], log: list[bytes] | None = None) -
             return o
         frame = data[o:end] if o or end != n else data
         crc = frame[-2] | frame[-1] << 8
-        if mcrf4xx(lay.crc_extra, mcrf4xx(frame[1:-2], _CRC_INIT)) != crc:
+        if mcrf4xx(lay.crc_extra, mcrf4xx(frame[1:-2])) != crc:
             return o
         out.append(lay.message(frame, mlen, crc))
         if log is not None:

@@ -49,6 +49,7 @@ _MAX_DATAGRAMS = 64  # per recv call: bounded work
 _V2 = mavlink.PROTOCOL_MARKER_V2
 _UNKNOWN = mavlink.MAVLink_unknown
 _MAX_PENDING = 1 << 20  # bytes of unsent TCP output kept at most
+_FAST_PACK = codec.BY_CLASS  # the messages fcu.mavlink.codec packs
 
 
 class LinkError(OSError):
@@ -468,7 +469,9 @@ class Link:
             stamp(mav)
             buf = msg.pack(mav)
         else:  # unsigned: the hot messages by fcu.mavlink.codec (the same bytes)
-            buf = codec.pack(msg, seq, mav.srcSystem, mav.srcComponent) or msg.pack(mav)
+            lay = _FAST_PACK.get(type(msg))
+            buf = (lay is not None and lay.pack(msg, seq, mav.srcSystem, mav.srcComponent)) \
+                or msg.pack(mav)
         mav.seq = (seq + 1) & 0xFF
         return bytes(buf)
 
