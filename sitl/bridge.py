@@ -493,6 +493,8 @@ class LinkSession:
                 elif mid == ID_ACK and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                     result = int(m.result)
             if result is not None:
+                if result == mavlink.MAV_RESULT_ACCEPTED:  # nothing to explain: no grace
+                    return result, texts
                 # the STATUSTEXT that explains a refusal may follow the ACK: a short grace
                 for m in self.link.poll(0.02, 0.0):
                     if m._header.msgId == ID_STATUSTEXT:
@@ -642,7 +644,9 @@ class LinkSession:
             return sides[-1]
 
         try:
-            flight = simulate(spec, side_for, progress, acyclic=False)
+            # acyclic: a lockstep round trip allocates no reference cycles (a run leaves
+            # nothing for gc.collect), so the collector can sleep over the loop
+            flight = simulate(spec, side_for, progress, acyclic=True)
         except BaseException:
             self.stats.wall_link_s += time.perf_counter() - wall0
             raise
@@ -695,6 +699,8 @@ class LinkSide:
         self._reset_bit = FIELDS_RESET if self._estimator else 0  # the first sample of a run
         self._base = base_us
         self._u: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        # (u, the rotor forces F = Fmax u^2 of u (N)): recomputed only when u changes
+        self._F_of = (self._u, self._plant.forces_from_controls(self._u))
         self._t_state = -STATE_KEEPALIVE_US
         self._every_state = sess.opt.state_every_sample
         self._ts_us = spec.ts_us
@@ -834,6 +840,8 @@ class LinkSide:
         new = (c[0], c[1], c[2], c[3])
         if math.isfinite(new[0] + new[1] + new[2] + new[3]):
             self._u = new
+            if new != self._F_of[0]:  # held between the fcu's updates: F once per new u
+                self._F_of = (new, plant.forces_from_controls(new))
         else:
             st.bad_replies += 1
         if not reply.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
@@ -843,7 +851,7 @@ class LinkSide:
             if st.disarmed_replies == 1:
                 sess.opt.log(f"the fcu answers disarmed (t = {t_us / 1e6:g} s)")
         u = self._u
-        F_cmd = plant.forces_from_controls(u)
+        F_cmd = self._F_of[1]
         if fresh:
             e = attitude_errors(sensed.R_bar, sensed.Omega_bar, cmd)
             T, M = plant.wrench(F_cmd)

@@ -3,13 +3,18 @@
 Each UDP datagram is parsed on its own with ``MAVLink.parse_buffer`` (never byte by byte): the
 parser's state is reset after every datagram, so a corrupt or truncated frame costs only its
 own datagram, never the valid frames of the next one (docs/architecture.md, lockstep rule 6).
+Without signing, the lockstep's hot messages are packed and decoded by fcu.mavlink.codec (fixed
+struct layouts, the same bytes and fields as pymavlink's); from the first frame the codec does
+not take, the rest of the datagram is pymavlink's.
 TCP is a byte stream: a frame split across reads is kept until the rest arrives. Parsing is robust
 (pymavlink's ``robust_parsing``): bad CRCs, unknown message ids and garbage come back as
 BAD_DATA, which is counted by kind (``LinkStats``) and dropped; so are MAVLink 1 frames (the
 project speaks MAVLink 2 only).
 
-Sockets are non-blocking. ``Link.poll`` spins on the socket for up to ``spin_s`` (about
-1 ms: a blocked process takes 35-50 us to wake on this VM) and then waits in ``select``.
+Sockets are non-blocking; a UDP socket is read only when a zero-timeout ``poll`` says it is
+readable (a failing ``recvfrom`` raises, which costs about three such polls). ``Link.poll``
+spins on the socket for up to ``spin_s`` (about 1 ms: a blocked process takes 35-50 us to wake
+on this VM) and then waits in ``select``.
 Between two empty polls it calls ``sched_yield``: when the peer process runs on the same
 core, a pure spin would keep it off the core for a whole scheduler slice (measured here: a
 few thousand round trips per second instead of tens of thousands).
@@ -33,6 +38,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from fcu.mavlink import codec
 from fcu.mavlink.signing import PROTECTED, SigningStats, Verifier, enable_outgoing, stamp
 from fcu.mavlink.tlog import TlogWriter
 
@@ -43,6 +49,7 @@ _MAX_DATAGRAMS = 64  # per recv call: bounded work
 _V2 = mavlink.PROTOCOL_MARKER_V2
 _UNKNOWN = mavlink.MAVLink_unknown
 _MAX_PENDING = 1 << 20  # bytes of unsent TCP output kept at most
+_FAST_PACK = codec.BY_CLASS  # the messages fcu.mavlink.codec packs
 
 
 class LinkError(OSError):
@@ -134,6 +141,9 @@ class FrameParser:
         # when a list: the raw frame of every valid MAVLink 2 message parsed, in arrival
         # order, those refused by signing included (for the tlog: Link.recv)
         self.log: list[bytes] | None = None
+        # decode the lockstep's messages with fcu.mavlink.codec (unsigned links); False:
+        # pymavlink for every frame (the reference the codec's tests compare with)
+        self.fast = True
 
     def _reset(self) -> None:
         m = self.mav
@@ -169,7 +179,19 @@ class FrameParser:
                     self.log.append(bytes(m.get_msgbuf()))
 
     def datagram(self, data: bytes, out: list[Any]) -> None:
-        """Parse one datagram on its own; append its valid MAVLink 2 messages to out."""
+        """Parse one datagram on its own; append its valid MAVLink 2 messages to out.
+
+        Without signing, the leading frames that fcu.mavlink.codec takes (the lockstep's
+        messages, well formed) are decoded there; pymavlink parses the rest of the datagram
+        from the first frame the codec does not take, as it would have from the start."""
+        if self.fast and self.verifier is None:
+            n0 = len(out)
+            o = codec.decode_frames(data, out, self.log)
+            if o:
+                self.stats.frames_in += len(out) - n0
+                if o == len(data):
+                    return
+                data = data[o:]
         try:
             self._sort(self.mav.parse_buffer(data), out)
         except Exception:  # pymavlink raises on some malformed input even when robust
@@ -225,6 +247,10 @@ class UdpTransport:
         s.setblocking(False)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock = s
+        # readiness without a failing recvfrom (a raised BlockingIOError costs about 3x a
+        # zero-timeout poll): checked before every read
+        self._ready = select.poll()
+        self._ready.register(s.fileno(), select.POLLIN)
         if self.remote is not None:
             self.remote = (socket.gethostbyname(self.remote[0]), self.remote[1])
         self._targets: tuple[tuple[str, int], ...] = self._compute_targets()
@@ -251,7 +277,10 @@ class UdpTransport:
         s = self.sock
         assert s is not None
         st = parser.stats
+        ready = self._ready.poll
         for _ in range(_MAX_DATAGRAMS):
+            if not ready(0):  # nothing to read (POLLERR of an ICMP error counts as ready)
+                return
             try:
                 data, addr = s.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -281,6 +310,7 @@ class UdpTransport:
 
     def close(self) -> None:
         if self.sock is not None:
+            self._ready.unregister(self.sock.fileno())
             self.sock.close()
             self.sock = None
 
@@ -434,10 +464,15 @@ class Link:
     def pack(self, msg: Any) -> bytes:
         """The frame of one message (advances the sequence number)."""
         mav = self.mav
+        seq = mav.seq
         if self.verifier is not None:
             stamp(mav)
-        buf = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
+            buf = msg.pack(mav)
+        else:  # unsigned: the hot messages by fcu.mavlink.codec (the same bytes)
+            lay = _FAST_PACK.get(type(msg))
+            buf = (lay is not None and lay.pack(msg, seq, mav.srcSystem, mav.srcComponent)) \
+                or msg.pack(mav)
+        mav.seq = (seq + 1) & 0xFF
         return bytes(buf)
 
     def send(self, msg: Any) -> None:
