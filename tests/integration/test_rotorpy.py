@@ -210,9 +210,10 @@ def _check_common(rep: dict[str, Any]) -> None:
     if rep["source"] == "estimator":
         # refused while the estimator aligns (0.5 s at rest), then accepted; the sim time of
         # the acceptance is read from the plant's log, which lags the plant by up to its flush
-        # interval (LOG_FLUSH_STEPS steps of DT)
+        # interval (LOG_FLUSH_STEPS steps of DT); the log's time is a running sum of DT, so
+        # a lag of exactly that interval reads 1 ulp low (0.44999999999999996): 1e-9 s slack
         assert rep["arm_attempts"] > 1, rep
-        assert rep["marks"]["armed"] >= 0.5 - LOG_FLUSH_STEPS * DT, rep
+        assert rep["marks"]["armed"] >= 0.5 - LOG_FLUSH_STEPS * DT - 1e-9, rep
     assert rep["z_hold_min"] > 0.05, rep  # airborne: rotorpy's ground is not holding it
     # flown long enough after settling (the plant stops at DURATION_S, or at its wall-time
     # limit on a loaded machine: rotorpy's Radau step costs about 5 ms of CPU per 2 ms)
