@@ -79,9 +79,11 @@ def test_outage_longer_than_the_failsafe_is_a_failsafe(tmp_path: Path) -> None:
 
 
 def test_the_plant_follows_the_fcus_own_failsafe_timeout(tmp_path: Path) -> None:
-    """An fcu with FCU_FS_MS 100 (its parameter file; the plant does not upload it): the plant
-    reads it and keeps its reply timeout to a tenth of it; the lossy run flies armed."""
-    (tmp_path / "fs.parm").write_text("FCU_FS_MS,100\n")
+    """An fcu with FCU_FS_MS 300 (its parameter file; the plant does not upload it): the plant
+    reads it and keeps its reply timeout to a tenth of it; the lossy run flies armed. (300 ms,
+    not less: the fcu's failsafe counts wall time, and a loaded 2-core machine has kept a
+    process off its core for more than 100 ms.)"""
+    (tmp_path / "fs.parm").write_text("FCU_FS_MS,300\n")
     with fcu(tmp_path, "--params", str(tmp_path / "fs.parm"), store=False) as (proc, ports):
         with process(["-m", "sitl", "run", "stabilize", "--udp", f"127.0.0.1:{ports.sim}",
                       *DOCUMENTED, "--duration", "0.5", "--json", "--quiet"], tmp_path,
@@ -91,8 +93,8 @@ def test_the_plant_follows_the_fcus_own_failsafe_timeout(tmp_path: Path) -> None
         assert proc.stop() == 0
         assert proc.summary()["counters"]["failsafes"] == 0
     link = p.summary()["link"]
-    assert link["fcu_fs_ms"] == 100 and link["fcu_fs_source"] == "fcu"
-    assert link["reply_timeout_ms"] <= 100 / RESENDS_PER_FAILSAFE + 1e-9
+    assert link["fcu_fs_ms"] == 300 and link["fcu_fs_source"] == "fcu"
+    assert link["reply_timeout_ms"] <= 300 / RESENDS_PER_FAILSAFE + 1e-9
     assert link["disarmed_replies"] == 0
 
 
