@@ -241,13 +241,20 @@ class Plant:
 
 def step_constants(config: PlantConfig, h: float, rotor_torque: tuple[Vec3, ...],
                    J_inv: Mat3, lag_half: float, lag_full: float) -> tuple[float, ...]:
-    """The constants ``rk4_step`` takes, as one tuple of floats (flags as 0.0 / 1.0)."""
+    """The constants ``rk4_step`` takes, as one tuple of floats (flags as 0.0 / 1.0; the last:
+    J and J^-1 are diagonal)."""
     c = config
     h2 = 0.5 * h
     r = tuple(x for t in rotor_torque for x in t)
     return (c.fmax, 1.0 if c.motor_tau > 0.0 else 0.0, lag_half, lag_full, *r, *c.J, *J_inv,
             c.drag_rot, h, h2, 0.5 * h2, 0.5 * h, h / 12.0, h / 6.0,
-            1.0 if c.attitude_only else 0.0, c.mass, c.g, c.drag_lin / c.mass)
+            1.0 if c.attitude_only else 0.0, c.mass, c.g, c.drag_lin / c.mass,
+            1.0 if is_diagonal(c.J) and is_diagonal(J_inv) else 0.0)
+
+
+def is_diagonal(A: Mat3) -> bool:
+    """A row-major 3x3 with zero off-diagonal entries."""
+    return A[1] == A[2] == A[3] == A[5] == A[6] == A[7] == 0.0
 
 
 def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Forces,
@@ -257,11 +264,19 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
 
     ``c`` is ``step_constants``' tuple. The single source of the plant's integrator: Plant.step
     runs it in CPython, sitl.kernels.compiled compiles the same function with numba (plain
-    floats and tuples only; the four stages written out)."""
+    floats and tuples only; the four stages written out).
+
+    A diagonal J and J^-1 (``c``'s last flag) skip the products with their zero entries:
+    for finite operands ``x + 0 * y`` is ``x`` up to the sign of a zero result, so this is
+    the full product's value (the sign of a zero state component reaches no output: the
+    plant, the law and the statistics only square, add or multiply state components), and
+    both runners take the same branch. Only when a stage overflows does it differ, and then
+    Omega is not finite either way (the overflow reaches it through the RK4 sum)."""
     (fm, lag, lag_half, lag_full, r0x, r0y, r0z, r1x, r1y, r1z, r2x, r2y, r2z, r3x, r3y, r3z,
      J0, J1, J2, J3, J4, J5, J6, J7, J8, I0, I1, I2, I3, I4, I5, I6, I7, I8, dr, h, h2, h4, hq,
-     g6, h6, attitude_only, m, gz, dl) = c
+     g6, h6, attitude_only, m, gz, dl, diag) = c
     # h4: h/2 times the 1/2 of (3.3); hq: h times it; g6: h/6 times it.
+    dg = diag != 0.0
     f0, f1, f2, f3 = F_cmd
     # Rotor forces limited to [0, Fmax].
     if f0 < 0.0:
@@ -311,9 +326,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     wx, wy, wz = Om
 
     # Stage 1 at (q, Omega); k0..k3 = 2 q' (3.3), kx..kz = Omega' (3.4).
-    Jx = J0 * wx + J1 * wy + J2 * wz
-    Jy = J3 * wx + J4 * wy + J5 * wz
-    Jz = J6 * wx + J7 * wy + J8 * wz
+    if dg:  # a diagonal J: its zero products are not formed
+        Jx, Jy, Jz = J0 * wx, J4 * wy, J8 * wz
+    else:
+        Jx = J0 * wx + J1 * wy + J2 * wz
+        Jy = J3 * wx + J4 * wy + J5 * wz
+        Jz = J6 * wx + J7 * wy + J8 * wz
     ax = Max - wy * Jz + wz * Jy - dr * wx
     ay = May - wz * Jx + wx * Jz - dr * wy
     az = Maz - wx * Jy + wy * Jx - dr * wz
@@ -321,9 +339,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     k1 = q0 * wx + q2 * wz - q3 * wy
     k2 = q0 * wy - q1 * wz + q3 * wx
     k3 = q0 * wz + q1 * wy - q2 * wx
-    kx = I0 * ax + I1 * ay + I2 * az
-    ky = I3 * ax + I4 * ay + I5 * az
-    kz = I6 * ax + I7 * ay + I8 * az
+    if dg:
+        kx, ky, kz = I0 * ax, I4 * ay, I8 * az
+    else:
+        kx = I0 * ax + I1 * ay + I2 * az
+        ky = I3 * ax + I4 * ay + I5 * az
+        kz = I6 * ax + I7 * ay + I8 * az
     s0, s1, s2, s3, sx, sy, sz = k0, k1, k2, k3, kx, ky, kz
     p0, p1, p2, p3 = q0, q1, q2, q3
     c0x = c0y = c0z = c1x = c1y = c1z = c2x = c2y = c2z = 0.0  # used in 6 DOF only
@@ -339,9 +360,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     vx = wx + h2 * kx
     vy = wy + h2 * ky
     vz = wz + h2 * kz
-    Jx = J0 * vx + J1 * vy + J2 * vz
-    Jy = J3 * vx + J4 * vy + J5 * vz
-    Jz = J6 * vx + J7 * vy + J8 * vz
+    if dg:  # a diagonal J: its zero products are not formed
+        Jx, Jy, Jz = J0 * vx, J4 * vy, J8 * vz
+    else:
+        Jx = J0 * vx + J1 * vy + J2 * vz
+        Jy = J3 * vx + J4 * vy + J5 * vz
+        Jz = J6 * vx + J7 * vy + J8 * vz
     ax = Mmx - vy * Jz + vz * Jy - dr * vx
     ay = Mmy - vz * Jx + vx * Jz - dr * vy
     az = Mmz - vx * Jy + vy * Jx - dr * vz
@@ -349,9 +373,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     k1 = p0 * vx + p2 * vz - p3 * vy
     k2 = p0 * vy - p1 * vz + p3 * vx
     k3 = p0 * vz + p1 * vy - p2 * vx
-    kx = I0 * ax + I1 * ay + I2 * az
-    ky = I3 * ax + I4 * ay + I5 * az
-    kz = I6 * ax + I7 * ay + I8 * az
+    if dg:
+        kx, ky, kz = I0 * ax, I4 * ay, I8 * az
+    else:
+        kx = I0 * ax + I1 * ay + I2 * az
+        ky = I3 * ax + I4 * ay + I5 * az
+        kz = I6 * ax + I7 * ay + I8 * az
     s0 += 2.0 * k0
     s1 += 2.0 * k1
     s2 += 2.0 * k2
@@ -371,9 +398,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     vx = wx + h2 * kx
     vy = wy + h2 * ky
     vz = wz + h2 * kz
-    Jx = J0 * vx + J1 * vy + J2 * vz
-    Jy = J3 * vx + J4 * vy + J5 * vz
-    Jz = J6 * vx + J7 * vy + J8 * vz
+    if dg:  # a diagonal J: its zero products are not formed
+        Jx, Jy, Jz = J0 * vx, J4 * vy, J8 * vz
+    else:
+        Jx = J0 * vx + J1 * vy + J2 * vz
+        Jy = J3 * vx + J4 * vy + J5 * vz
+        Jz = J6 * vx + J7 * vy + J8 * vz
     ax = Mmx - vy * Jz + vz * Jy - dr * vx
     ay = Mmy - vz * Jx + vx * Jz - dr * vy
     az = Mmz - vx * Jy + vy * Jx - dr * vz
@@ -381,9 +411,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     k1 = p0 * vx + p2 * vz - p3 * vy
     k2 = p0 * vy - p1 * vz + p3 * vx
     k3 = p0 * vz + p1 * vy - p2 * vx
-    kx = I0 * ax + I1 * ay + I2 * az
-    ky = I3 * ax + I4 * ay + I5 * az
-    kz = I6 * ax + I7 * ay + I8 * az
+    if dg:
+        kx, ky, kz = I0 * ax, I4 * ay, I8 * az
+    else:
+        kx = I0 * ax + I1 * ay + I2 * az
+        ky = I3 * ax + I4 * ay + I5 * az
+        kz = I6 * ax + I7 * ay + I8 * az
     s0 += 2.0 * k0
     s1 += 2.0 * k1
     s2 += 2.0 * k2
@@ -403,9 +436,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     vx = wx + h * kx
     vy = wy + h * ky
     vz = wz + h * kz
-    Jx = J0 * vx + J1 * vy + J2 * vz
-    Jy = J3 * vx + J4 * vy + J5 * vz
-    Jz = J6 * vx + J7 * vy + J8 * vz
+    if dg:  # a diagonal J: its zero products are not formed
+        Jx, Jy, Jz = J0 * vx, J4 * vy, J8 * vz
+    else:
+        Jx = J0 * vx + J1 * vy + J2 * vz
+        Jy = J3 * vx + J4 * vy + J5 * vz
+        Jz = J6 * vx + J7 * vy + J8 * vz
     ax = Mbx - vy * Jz + vz * Jy - dr * vx
     ay = Mby - vz * Jx + vx * Jz - dr * vy
     az = Mbz - vx * Jy + vy * Jx - dr * vz
@@ -413,9 +449,12 @@ def rk4_step(c: tuple[float, ...], q: Quat, Om: Vec3, p: Vec3, v: Vec3, F: Force
     k1 = p0 * vx + p2 * vz - p3 * vy
     k2 = p0 * vy - p1 * vz + p3 * vx
     k3 = p0 * vz + p1 * vy - p2 * vx
-    kx = I0 * ax + I1 * ay + I2 * az
-    ky = I3 * ax + I4 * ay + I5 * az
-    kz = I6 * ax + I7 * ay + I8 * az
+    if dg:
+        kx, ky, kz = I0 * ax, I4 * ay, I8 * az
+    else:
+        kx = I0 * ax + I1 * ay + I2 * az
+        ky = I3 * ax + I4 * ay + I5 * az
+        kz = I6 * ax + I7 * ay + I8 * az
 
     n0 = q0 + g6 * (s0 + k0)
     n1 = q1 + g6 * (s1 + k1)

@@ -274,12 +274,14 @@ def row_of_result(res: RunResult) -> dict[str, Any]:
                                ell.exists, st.w0, spec.plant_step_us)
     else:  # the same functions in CPython
         acc = trace.START
+        k_win = trace.window_start(st.w0, spec.plant_step_us, n - 1)
         for k, (qk, wk, Rk, Wk) in enumerate(zip(q.tolist(), w.tolist(), Rd_h.tolist(),
                                                   Wd_h.tolist(), strict=True)):
-            R = trace.quat_to_mat(qk)
-            e = trace.sample_errors(R, tuple(wk), tuple(Rk), tuple(Wk))
-            acc = trace.update(acc, k, *e, ell.W11, ell.W12, ell.W22, ell.r, ell.exists,
-                               st.w0, spec.plant_step_us)
+            R, Rd, Wd = trace.quat_to_mat(qk), tuple(Rk), tuple(Wk)
+            y, x, nW = trace.sample_errors(R, tuple(wk), Rd, Wd, trace.is_hold(Rd, Wd))
+            acc = trace.update(acc, k, y, x, nW, ell.W11, ell.W12, ell.W22, ell.r, ell.exists,
+                               k >= k_win)
+        acc = trace.finish(acc)
     out_f = np.array([acc], dtype=float)
     stopped = res.outcome if res.summary.get("stop_reason") else None
     code = {Outcome.NAN: 1, Outcome.DIVERGED: 2}.get(stopped, 0) if stopped else 0

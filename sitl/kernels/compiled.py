@@ -26,14 +26,11 @@ none/constant/random, motor lag allowed; no faults, no sitl.imu. Estimator lanes
 (lane_i[:, I_EST]) fly the law on fcu.math.estimator's estimate (its ``correction`` and
 ``integrate``, compiled) from the simple IMU of sitl.kernels.imu_lane at every plant step
 (not the reference runner's ``--nav estimator``: see that module for what differs).
-The specialised arithmetic of sitl.kernels.fast (diagonal J, the hold command, statistics
-with one atan2 only where a maximum may change) gives the general functions' bits.
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 from pathlib import Path
 
@@ -46,9 +43,9 @@ from fcu.math import estimator as fe
 from fcu.math import kernels as fk
 from fcu.math import quat, so3, vec
 from sitl import plant as sp
-from sitl.kernels import fast, imu_lane, streams, trace
+from sitl.kernels import imu_lane, streams, trace
 
-_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fast, fe, imu_lane)
+_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fe, imu_lane)
 
 
 def _cache_dir() -> str:
@@ -66,7 +63,7 @@ def _cache_dir() -> str:
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
-for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fast.KERNELS, *fe.KERNELS,
+for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fe.KERNELS,
            *imu_lane.KERNELS, sp.rk4_step,
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, so3.rodrigues):
     register_jitable(_f)
@@ -120,13 +117,9 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
     v = (0.0, 0.0, 0.0)
     F = (hf, hf, hf, hf)
     F_cmd = (0.0, 0.0, 0.0, 0.0)
-    # Specialisations (sitl.kernels.fast: the same bits): diagonal J and J^-1, the command
-    # Rd = I, Omega_d = 0, the final window's first sample.
-    diag = fast.is_diagonal(J) and fast.is_diagonal(Ji)
-    hold = (Rd[0] == 1.0 and Rd[4] == 1.0 and Rd[8] == 1.0 and fast.is_diagonal(Rd)
-            and Wd[0] == 0.0 and Wd[1] == 0.0 and Wd[2] == 0.0)
-    k_win = fast.window_start(w0, h_us, n_steps)
-    st = fast.ACC_START
+    hold = trace.is_hold(Rd, Wd)
+    k_win = trace.window_start(w0, h_us, n_steps)
+    st = trace.START
     next_t = 0
     next_d = 0
     jd = 0
@@ -135,12 +128,8 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
     outcome = RUNNING
     for k in range(n_steps + 1):
         R = quat.quat_to_mat(q)
-        if hold and abs(q[0]) + abs(q[1]) + abs(q[2]) + abs(q[3]) + abs(w[0]) + abs(w[1]) \
-                + abs(w[2]) < math.inf:
-            ey, ex, nW = fast.hold_errors(R, w)
-        else:
-            ey, ex, nW = fast.general_errors(R, w, Rd, Wd)
-        st = fast.acc_update(st, k, ey, ex, nW, W11, W12, W22, r, exists, k >= k_win)
+        ey, ex, nW = trace.sample_errors(R, w, Rd, Wd, hold)
+        st = trace.update(st, k, ey, ex, nW, W11, W12, W22, r, exists, k >= k_win)
         if keep:
             hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
             hist[k, 4], hist[k, 5], hist[k, 6] = w
@@ -202,11 +191,6 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
             dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
             jd += 1
             next_d = (t // period_us + 1) * period_us
-        if diag and abs(w[0]) + abs(w[1]) + abs(w[2]) < math.inf:
-            qn, wn, Fn = fast.rk4_attitude_diag(P, q, w, F, F_cmd, dM)
-            if abs(wn[0]) + abs(wn[1]) + abs(wn[2]) < math.inf:  # else: rk4_step's own bits
-                q, w, F = qn, wn, Fn
-                continue
         q, w, p, v, F = sp.rk4_step(P, q, w, p, v, F, F_cmd, dM)
     if outcome == RUNNING:  # sitl.loop.end_state_lost
         if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])
@@ -215,7 +199,7 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
             outcome = NAN
         elif w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
             outcome = DIVERGED
-    acc = fast.acc_finish(st)
+    acc = trace.finish(st)
     for j in range(NO):
         out_f[i, j] = acc[j]
     out_i[i, 0] = n_rec
@@ -248,14 +232,16 @@ def history_trace(q_hist, w_hist, n, Rd_hist, Wd_hist, W11, W12, W22, r, exists,
     """The trace accumulator of a recorded history (the reference runner's): rows 0..n-1 of
     q (n, 4), Omega (n, 3) and the command Rd (n, 9), Omega_d (n, 3)."""
     st = trace.START
+    k_win = trace.window_start(w0, h_us, n - 1)
     for k in range(n):
         R = quat.quat_to_mat((q_hist[k, 0], q_hist[k, 1], q_hist[k, 2], q_hist[k, 3]))
         Rd = (Rd_hist[k, 0], Rd_hist[k, 1], Rd_hist[k, 2], Rd_hist[k, 3], Rd_hist[k, 4],
               Rd_hist[k, 5], Rd_hist[k, 6], Rd_hist[k, 7], Rd_hist[k, 8])
-        e = trace.sample_errors(R, (w_hist[k, 0], w_hist[k, 1], w_hist[k, 2]), Rd,
-                                (Wd_hist[k, 0], Wd_hist[k, 1], Wd_hist[k, 2]))
-        st = trace.update(st, k, e[0], e[1], e[2], e[3], W11, W12, W22, r, exists, w0, h_us)
-    return st
+        Wd = (Wd_hist[k, 0], Wd_hist[k, 1], Wd_hist[k, 2])
+        y, x, nW = trace.sample_errors(R, (w_hist[k, 0], w_hist[k, 1], w_hist[k, 2]), Rd, Wd,
+                                       trace.is_hold(Rd, Wd))
+        st = trace.update(st, k, y, x, nW, W11, W12, W22, r, exists, k >= k_win)
+    return trace.finish(st)
 
 
 def set_threads(n: int) -> None:

@@ -8,9 +8,21 @@ flew it. The per-sample errors are sitl.metrics.true_errors' formulas in scalar 
 libm's atan2 (numpy's arctan2 may use SIMD code with other roundings, up to an ulp; that is
 why the campaign does not take its statistics from the numpy histories any more).
 
-The accumulator is a tuple of floats (``START``): first_eR, last_eR, last_eW, max_eR,
-max_eW, inside, last_out, win_all_in, win_max_eR, win_max_eW, win_max_q (counts and flags as
-exact whole floats). Maxima propagate NaN as numpy's maximum does.
+The accumulator is a tuple of floats (``START``, ``finish`` gives TraceStats' 11 columns):
+counts and flags as exact whole floats; maxima propagate NaN as numpy's maximum does.
+
+Two shortcuts give the same bits with less work:
+
+- the hold command Rd = I, Omega_d = 0 (``is_hold``) takes X = R^T Rd = R^T without its
+  products with zeros (exact for a finite R, up to the sign of a zero, which only squares
+  and sums see);
+- theta = atan2(|eR|, 1 - Psi) in [0, pi] is needed only for the maxima, the first and the
+  last sample (and the 2-degree box when a design has no ellipse): a sample whose
+  (|eR|, 1 - Psi) is at an angle below the current maximum's by more than MARGIN rad (the
+  sign of a cross product, with a margin far above its rounding error) cannot raise the
+  maximum (libm's atan2 is within an ulp, 4.4e-16 rad at pi, and the degree conversion is
+  monotone), so its atan2 is skipped; every other sample takes it. The maxima keep the
+  (|eR|, 1 - Psi) they came from.
 """
 
 from __future__ import annotations
@@ -22,7 +34,13 @@ from fcu.math.quat import quat_to_mat  # noqa: F401 - sitl.campaign.batch uses i
 RAD2DEG = 180.0 / math.pi  # numpy's degrees multiplies by this (math.degrees divides)
 SETTLE_BOX_DEG = 2.0  # sitl.metrics.SETTLE_BOX_DEG
 NAN = math.nan
-START = (NAN, NAN, NAN, -math.inf, -math.inf, 0.0, -1.0, 1.0, -math.inf, -math.inf, -math.inf)
+INF = math.inf
+#: Relative margin of the cross-product test (far above its rounding error, ~1e-15).
+MARGIN = 1e-9
+#: The accumulator: first_eR, last |eR|, last 1 - Psi, last_eW, max_eR, its |eR|, its
+#: 1 - Psi, max_eW, inside, last_out, win_all_in, win_max_eR, its |eR|, its 1 - Psi,
+#: win_max_eW, win_max_q (angles deg, rates deg/s).
+START = (NAN, 0.0, 1.0, NAN, -INF, 0.0, 1.0, -INF, 0.0, -1.0, 1.0, -INF, 0.0, 1.0, -INF, -INF)
 
 
 def nmax(a: float, b: float) -> float:
@@ -32,60 +50,122 @@ def nmax(a: float, b: float) -> float:
     return a if a >= b else b
 
 
+def is_hold(Rd: tuple[float, ...], Wd: tuple[float, float, float]) -> bool:
+    """The command is Rd = I, Omega_d = 0 (the stabilize hold)."""
+    return (Rd[0] == 1.0 and Rd[4] == 1.0 and Rd[8] == 1.0 and Rd[1] == Rd[2] == Rd[3]
+            == Rd[5] == Rd[6] == Rd[7] == 0.0 and Wd[0] == Wd[1] == Wd[2] == 0.0)
+
+
 def sample_errors(R: tuple[float, ...], Om: tuple[float, float, float],
-                  Rd: tuple[float, ...], Wd: tuple[float, float, float]
-                  ) -> tuple[float, float, float, float]:
-    """(theta deg, |eW| deg/s, |eR|, |eW| rad/s) of sitl.metrics.true_errors for one sample."""
+                  Rd: tuple[float, ...], Wd: tuple[float, float, float], hold: bool
+                  ) -> tuple[float, float, float]:
+    """(|eR|, 1 - Psi, |eW| rad/s) of sitl.metrics.true_errors for one sample (theta =
+    atan2(|eR|, 1 - Psi)); ``hold``: is_hold(Rd, Wd)."""
     R0, R1, R2, R3, R4, R5, R6, R7, R8 = R
-    D0, D1, D2, D3, D4, D5, D6, D7, D8 = Rd
-    X0 = R0 * D0 + R3 * D3 + R6 * D6  # X = R^T Rd
-    X1 = R0 * D1 + R3 * D4 + R6 * D7
-    X2 = R0 * D2 + R3 * D5 + R6 * D8
-    X3 = R1 * D0 + R4 * D3 + R7 * D6
-    X4 = R1 * D1 + R4 * D4 + R7 * D7
-    X5 = R1 * D2 + R4 * D5 + R7 * D8
-    X6 = R2 * D0 + R5 * D3 + R8 * D6
-    X7 = R2 * D1 + R5 * D4 + R8 * D7
-    X8 = R2 * D2 + R5 * D5 + R8 * D8
+    if hold and (abs(R0) + abs(R1) + abs(R2) + abs(R3) + abs(R4) + abs(R5) + abs(R6)
+                 + abs(R7) + abs(R8)) < INF:
+        X0, X1, X2, X3, X4, X5, X6, X7, X8 = R0, R3, R6, R1, R4, R7, R2, R5, R8  # R^T
+        w0, w1, w2 = Om
+    else:
+        D0, D1, D2, D3, D4, D5, D6, D7, D8 = Rd
+        X0 = R0 * D0 + R3 * D3 + R6 * D6  # X = R^T Rd
+        X1 = R0 * D1 + R3 * D4 + R6 * D7
+        X2 = R0 * D2 + R3 * D5 + R6 * D8
+        X3 = R1 * D0 + R4 * D3 + R7 * D6
+        X4 = R1 * D1 + R4 * D4 + R7 * D7
+        X5 = R1 * D2 + R4 * D5 + R7 * D8
+        X6 = R2 * D0 + R5 * D3 + R8 * D6
+        X7 = R2 * D1 + R5 * D4 + R8 * D7
+        X8 = R2 * D2 + R5 * D5 + R8 * D8
+        d0, d1, d2 = Wd
+        w0 = Om[0] - (X0 * d0 + X1 * d1 + X2 * d2)  # (3.12)
+        w1 = Om[1] - (X3 * d0 + X4 * d1 + X5 * d2)
+        w2 = Om[2] - (X6 * d0 + X7 * d1 + X8 * d2)
     # A = X^T - X; eR = vee(A) / 2 (3.8), as true_errors writes it
     e0 = 0.5 * ((X5 - X7) - (X7 - X5)) * 0.5
     e1 = 0.5 * ((X6 - X2) - (X2 - X6)) * 0.5
     e2 = 0.5 * ((X1 - X3) - (X3 - X1)) * 0.5
-    d0, d1, d2 = Wd
-    w0 = Om[0] - (X0 * d0 + X1 * d1 + X2 * d2)  # (3.12)
-    w1 = Om[1] - (X3 * d0 + X4 * d1 + X5 * d2)
-    w2 = Om[2] - (X6 * d0 + X7 * d1 + X8 * d2)
     Psi = 0.5 * (3.0 - (X0 + X4 + X8))  # (3.6)
-    nR = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    nW = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    return math.atan2(nR, 1.0 - Psi) * RAD2DEG, nW * RAD2DEG, nR, nW
+    return (math.sqrt(e0 * e0 + e1 * e1 + e2 * e2), 1.0 - Psi,
+            math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
 
 
-def update(st: tuple[float, ...], k: int, eR_deg: float, eW_dps: float, x: float, y: float,
-           W11: float, W12: float, W22: float, r: float, exists: bool, w0: float, h_us: int
+def window_start(w0: float, h_us: int, n: int) -> int:
+    """The first sample k (0..n) of the final window, (k h_us) / 1e6 >= w0 (monotone in k);
+    n + 1 when none."""
+    k = int(w0 * 1e6 / h_us) if w0 == w0 and 0.0 <= w0 < 1e15 else 0
+    k = min(max(k, 0), n + 1)
+    while k > 0 and ((k - 1) * h_us) / 1e6 >= w0:
+        k -= 1
+    while k <= n and not ((k * h_us) / 1e6 >= w0):
+        k += 1
+    return k
+
+
+def below(y: float, x: float, ym: float, xm: float) -> bool:
+    """The angle of (x, y) is below that of (xm, ym) by more than MARGIN rad (angles in
+    [0, pi], y, ym >= 0; False for NaN)."""
+    cross = y * xm - x * ym
+    return cross < -MARGIN * ((abs(y) + abs(x)) * (abs(ym) + abs(xm)))
+
+
+def raise_max(m: float, my: float, mx: float, y: float, x: float
+              ) -> tuple[float, float, float]:
+    """nmax(m, theta(y, x) deg) with the (y, x) of the maximum; the atan2 only when the
+    sample may raise the maximum."""
+    if m != m:
+        return m, my, mx
+    if m != -INF and below(y, x, my, mx):
+        return m, my, mx
+    e = math.atan2(y, x) * RAD2DEG
+    if e != e:
+        return NAN, y, x
+    if e > m:
+        return e, y, x
+    return m, my, mx
+
+
+def update(st: tuple[float, ...], k: int, y: float, x: float, nW: float, W11: float,
+           W12: float, W22: float, r: float, exists: bool, in_win: bool
            ) -> tuple[float, ...]:
-    """The accumulator after plant sample k (its errors: theta deg, |eW| deg/s, |eR|, |eW|
-    rad/s) of a run with ellipse (W11, W12, W22, r, exists) and final window from w0 s."""
-    (first, _, _, mx_R, mx_W, inside, last_out, win_in, wR, wW, wq) = st
-    q = W11 * x * x + 2.0 * W12 * x * y + W22 * y * y  # Ellipse.inside's rounding
+    """The accumulator after plant sample k (|eR| = y, 1 - Psi = x, |eW| = nW rad/s; its
+    ellipse coordinates are (|eR|, |eW|)) of a run with ellipse (W11, W12, W22, r, exists);
+    in_win: the final window has begun (k >= window_start)."""
+    (first, _, _, _, mx_R, mRy, mRx, mx_W, inside, last_out, win_in, wR, wRy, wRx, wW,
+     wq) = st
+    eW_dps = nW * RAD2DEG
+    q = W11 * y * y + 2.0 * W12 * y * nW + W22 * nW * nW  # Ellipse.inside's rounding
     ins = exists and q <= r
-    box = eR_deg <= SETTLE_BOX_DEG and eW_dps <= SETTLE_BOX_DEG
-    in_region = ins if exists else box
+    if exists:
+        in_region = ins
+    else:
+        in_region = (math.atan2(y, x) * RAD2DEG <= SETTLE_BOX_DEG
+                     and eW_dps <= SETTLE_BOX_DEG)
     if k == 0:
-        first = eR_deg
-    mx_R = nmax(mx_R, eR_deg)
+        first = math.atan2(y, x) * RAD2DEG
+    mx_R, mRy, mRx = raise_max(mx_R, mRy, mRx, y, x)
     mx_W = nmax(mx_W, eW_dps)
     if ins:
         inside += 1.0
     if not in_region:
         last_out = float(k)
-    if (k * h_us) / 1e6 >= w0:
+    if in_win:
         if not in_region:
             win_in = 0.0
-        wR = nmax(wR, eR_deg)
+        wR, wRy, wRx = raise_max(wR, wRy, wRx, y, x)
         wW = nmax(wW, eW_dps)
         wq = nmax(wq, q)
-    return (first, eR_deg, eW_dps, mx_R, mx_W, inside, last_out, win_in, wR, wW, wq)
+    return (first, y, x, eW_dps, mx_R, mRy, mRx, mx_W, inside, last_out, win_in, wR, wRy, wRx,
+            wW, wq)
 
 
-KERNELS = (nmax, sample_errors, update)
+def finish(st: tuple[float, ...]) -> tuple[float, ...]:
+    """TraceStats' columns of an accumulator after >= 1 sample: first_eR, last_eR, last_eW,
+    max_eR, max_eW, inside, last_out, win_all_in, win_max_eR, win_max_eW, win_max_q."""
+    (first, ly, lx, lW, mx_R, _, _, mx_W, inside, last_out, win_in, wR, _, _, wW, wq) = st
+    return (first, math.atan2(ly, lx) * RAD2DEG, lW, mx_R, mx_W, inside, last_out, win_in, wR,
+            wW, wq)
+
+
+#: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
+KERNELS = (nmax, is_hold, sample_errors, window_start, below, raise_max, update, finish)

@@ -1,12 +1,16 @@
-"""The kernels' specialised arithmetic (sitl.kernels.fast) against the general functions it
-stands in for: the same bits (up to the sign of a zero state component, which no output sees),
-interpreted and compiled; the fast statistics equal sitl.kernels.trace.update's accumulator.
+"""The shortcuts inside the general functions against the full arithmetic they skip: the
+same bits (up to the sign of a zero state component, which no output sees), interpreted and
+compiled. sitl.plant.rk4_step for a diagonal J against its full products; the statistics of
+sitl.kernels.trace (the hold command's X = R^T, one atan2 only where a maximum may change, the
+final window's first sample found once) against a plain statement of TraceStats' reductions
+with an atan2 and the window test at every sample.
 """
 
 from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,13 +18,14 @@ import pytest
 from fcu.math.so3 import rodrigues
 from fcu.vehicle import thesis_vehicle
 from sitl import plant as sp
-from sitl.kernels import fast, trace
+from sitl.kernels import trace
 
 numba = pytest.importorskip("numba")
 from sitl.campaign import batch as cb  # noqa: E402
 
 kc = cb.kernels()
 VEH = thesis_vehicle()
+I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def _jit(fn):
@@ -34,42 +39,86 @@ def _vec(rng: random.Random, n: int, s: float = 1.0) -> tuple[float, ...]:
 
 
 @pytest.mark.parametrize("lag", [0.0, 0.02])
-def test_diagonal_rk4_is_rk4_step(lag: float) -> None:
-    from dataclasses import replace
-
+@pytest.mark.parametrize("attitude_only", [True, False])
+def test_diagonal_rk4_is_the_full_products(lag: float, attitude_only: bool) -> None:
     veh = replace(VEH, motor_tau_s=lag) if lag else VEH
-    cfg = sp.PlantConfig.from_vehicle(veh, attitude_only=True)
+    cfg = sp.PlantConfig.from_vehicle(veh, attitude_only=attitude_only)
     plant = sp.Plant(cfg, 1000)
     c = sp.step_constants(cfg, plant.h, plant.rotor_torque, plant.J_inv, plant._lag_half,
                           plant._lag_full)
-    assert fast.is_diagonal(c[16:25]) and fast.is_diagonal(c[25:34])
-    step = _jit(fast.rk4_attitude_diag)
+    assert c[-1] == 1.0  # the thesis vehicle's J is diagonal
+    full = (*c[:-1], 0.0)  # the same constants, every product formed
+    step = _jit(sp.rk4_step)
     rng = random.Random("diag")
     s = plant.initial_state(rodrigues(_vec(rng, 3)), _vec(rng, 3, 3.0))
     for _ in range(500):
         F = tuple(rng.uniform(-1.0, 1.3 * cfg.fmax) for _ in range(4))
         dM = _vec(rng, 3, 0.01)
-        ref = sp.rk4_step(c, s.q, s.Omega, s.p, s.v, s.F, F, dM)
-        got = fast.rk4_attitude_diag(c, s.q, s.Omega, s.F, F, dM)
-        assert got == (ref[0], ref[1], ref[4])
-        assert step(c, s.q, s.Omega, s.F, F, dM) == got
+        ref = sp.rk4_step(full, s.q, s.Omega, s.p, s.v, s.F, F, dM)
+        got = sp.rk4_step(c, s.q, s.Omega, s.p, s.v, s.F, F, dM)
+        assert got == ref
+        assert step(c, s.q, s.Omega, s.p, s.v, s.F, F, dM) == got
+        assert step(full, s.q, s.Omega, s.p, s.v, s.F, F, dM) == ref
         s = sp.PlantState(*ref)
+    tilted = replace(cfg, J=(0.015, 2e-4, 0.0, 2e-4, 0.016, 0.0, 0.0, 0.0, 0.025))
+    Ji = sp.inv_sym(tilted.J)
+    assert sp.step_constants(tilted, plant.h, plant.rotor_torque, Ji, 0.0, 0.0)[-1] == 0.0
 
 
-def test_errors_and_fast_statistics_are_trace_update() -> None:
+def _naive_update(st: tuple[float, ...], k: int, eR: float, eW: float, x: float, y: float,
+                  W11: float, W12: float, W22: float, r: float, exists: bool, w0: float,
+                  h_us: int) -> tuple[float, ...]:
+    """TraceStats' reductions after sample k (theta deg, |eW| deg/s, |eR|, |eW| rad/s) in
+    their plain form: first_eR, last_eR, last_eW, max_eR, max_eW, inside, last_out,
+    win_all_in, win_max_eR, win_max_eW, win_max_q."""
+    first, _, _, mx_R, mx_W, inside, last_out, win_in, wR, wW, wq = st
+    q = W11 * x * x + 2.0 * W12 * x * y + W22 * y * y
+    ins = exists and q <= r
+    in_region = ins if exists else (eR <= 2.0 and eW <= 2.0)
+    if k == 0:
+        first = eR
+    mx_R, mx_W = trace.nmax(mx_R, eR), trace.nmax(mx_W, eW)
+    inside += 1.0 if ins else 0.0
+    last_out = last_out if in_region else float(k)
+    if (k * h_us) / 1e6 >= w0:
+        win_in = win_in if in_region else 0.0
+        wR, wW, wq = trace.nmax(wR, eR), trace.nmax(wW, eW), trace.nmax(wq, q)
+    return (first, eR, eW, mx_R, mx_W, inside, last_out, win_in, wR, wW, wq)
+
+
+def _full_errors(R: tuple[float, ...], Om: tuple[float, ...], Rd: tuple[float, ...],
+                 Wd: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """sitl.metrics.true_errors for one sample, every product of X = R^T Rd formed: (theta
+    deg, |eW| deg/s, |eR|, |eW| rad/s)."""
+    X = [sum(R[3 * m + i] * Rd[3 * m + j] for m in range(3)) for i in range(3)
+         for j in range(3)]
+    e = (0.5 * ((X[5] - X[7]) - (X[7] - X[5])) * 0.5, 0.5 * ((X[6] - X[2]) - (X[2] - X[6]))
+         * 0.5, 0.5 * ((X[1] - X[3]) - (X[3] - X[1])) * 0.5)
+    w = [Om[i] - (X[3 * i] * Wd[0] + X[3 * i + 1] * Wd[1] + X[3 * i + 2] * Wd[2])
+         for i in range(3)]
+    Psi = 0.5 * (3.0 - (X[0] + X[4] + X[8]))
+    nR = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    nW = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    return math.atan2(nR, 1.0 - Psi) * trace.RAD2DEG, nW * trace.RAD2DEG, nR, nW
+
+
+def test_errors_and_statistics_are_the_plain_reductions() -> None:
     rng = random.Random("fast-stats")
-    I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    upd, errs = _jit(trace.update), _jit(trace.sample_errors)
+    naive0 = (math.nan, math.nan, math.nan, -math.inf, -math.inf, 0.0, -1.0, 1.0, -math.inf,
+              -math.inf, -math.inf)
     for trial in range(40):
         n = 400
         hold = trial % 2 == 0
         Rd = I3 if hold else rodrigues(_vec(rng, 3))
         Wd = (0.0, 0.0, 0.0) if hold else _vec(rng, 3, 0.3)
+        assert trace.is_hold(Rd, Wd) == hold
         exists = trial % 5 != 4
         W11, W12, W22, r = 0.02, -0.007, 0.03, rng.uniform(1e-5, 1e-3)
         h_us, w0 = 1000, rng.uniform(0.0, 0.5)
-        k_win = fast.window_start(w0, h_us, n - 1)
-        ref, st = trace.START, fast.ACC_START
-        # a decaying error with noise, ties (repeated samples) and a jump near pi
+        k_win = trace.window_start(w0, h_us, n - 1)
+        ref, st, stc = naive0, trace.START, trace.START
+        # a decaying error with noise, ties (repeated samples), a jump near pi, a NaN
         phi, om = _vec(rng, 3, 2.0), _vec(rng, 3, 2.0)
         for k in range(n):
             a = math.exp(-k / 80.0)
@@ -80,14 +129,22 @@ def test_errors_and_fast_statistics_are_trace_update() -> None:
             else:
                 v = tuple(a * x + 1e-3 * rng.gauss(0.0, 1.0) for x in phi)
             R = rodrigues(v)
+            if trial == 7 and k == 300:
+                R = (math.nan, *R[1:])
             Om = tuple(a * x for x in om)
-            e = trace.sample_errors(R, Om, Rd, Wd)
-            ref = trace.update(ref, k, *e, W11, W12, W22, r, exists, w0, h_us)
-            y, x, nW = fast.hold_errors(R, Om) if hold else fast.general_errors(R, Om, Rd, Wd)
-            assert (y, nW) == (e[2], e[3])
-            assert math.atan2(y, x) * trace.RAD2DEG == e[0]
-            st = fast.acc_update(st, k, y, x, nW, W11, W12, W22, r, exists, k >= k_win)
-            assert fast.acc_finish(st) == ref
+            e = _full_errors(R, Om, Rd, Wd)
+            ref = _naive_update(ref, k, *e, W11, W12, W22, r, exists, w0, h_us)
+            y, x, nW = trace.sample_errors(R, Om, Rd, Wd, hold)
+            assert (y, nW) == (e[2], e[3]) or math.isnan(e[2])
+            assert math.atan2(y, x) * trace.RAD2DEG == e[0] or math.isnan(e[0])
+            assert errs(R, Om, Rd, Wd, hold) == (y, x, nW) or math.isnan(y)
+            if hold:  # the hold's shortcut against the full products of the same command
+                assert trace.sample_errors(R, Om, Rd, Wd, False) == (y, x, nW) \
+                    or math.isnan(y)
+            st = trace.update(st, k, y, x, nW, W11, W12, W22, r, exists, k >= k_win)
+            stc = upd(stc, k, y, x, nW, W11, W12, W22, r, exists, k >= k_win)
+            assert np.array_equal(trace.finish(st), ref, equal_nan=True)
+            assert np.array_equal(stc, st, equal_nan=True)
 
 
 def test_window_start_is_the_first_sample_of_the_window() -> None:
@@ -95,29 +152,27 @@ def test_window_start_is_the_first_sample_of_the_window() -> None:
         for w0 in (0.0, 0.8, 4.0, 0.0333, 1e9):
             n = 5000
             first = next((k for k in range(n + 1) if (k * h_us) / 1e6 >= w0), n + 1)
-            assert fast.window_start(w0, h_us, n) == first
+            assert trace.window_start(w0, h_us, n) == first
 
 
 def test_below_is_conservative_near_ties_and_at_pi() -> None:
     # a sample below the maximum by less than the margin takes the atan2
-    assert not fast.below(math.sin(1.0 - 1e-12), math.cos(1.0 - 1e-12), math.sin(1.0),
+    assert not trace.below(math.sin(1.0 - 1e-12), math.cos(1.0 - 1e-12), math.sin(1.0),
                           math.cos(1.0))
-    assert fast.below(math.sin(0.5), math.cos(0.5), math.sin(1.0), math.cos(1.0))
-    assert not fast.below(math.sin(1.0), math.cos(1.0), math.sin(0.5), math.cos(0.5))
-    assert not fast.below(math.nan, 1.0, 0.1, 0.9)
+    assert trace.below(math.sin(0.5), math.cos(0.5), math.sin(1.0), math.cos(1.0))
+    assert not trace.below(math.sin(1.0), math.cos(1.0), math.sin(0.5), math.cos(0.5))
+    assert not trace.below(math.nan, 1.0, 0.1, 0.9)
     # around pi / 2 and pi
     for t, tm in ((math.pi / 2 - 1e-15, math.pi / 2 + 1e-15), (math.pi - 1e-12, math.pi)):
-        assert not fast.below(math.sin(t), math.cos(t), math.sin(tm), math.cos(tm))
-    m = fast.raise_max(-math.inf, 0.0, 1.0, math.sin(0.3), math.cos(0.3))
+        assert not trace.below(math.sin(t), math.cos(t), math.sin(tm), math.cos(tm))
+    m = trace.raise_max(-math.inf, 0.0, 1.0, math.sin(0.3), math.cos(0.3))
     assert m[0] == math.atan2(math.sin(0.3), math.cos(0.3)) * trace.RAD2DEG
-    assert math.isnan(fast.raise_max(*m, math.nan, 1.0)[0])
+    assert math.isnan(trace.raise_max(*m, math.nan, 1.0)[0])
 
 
 def test_non_diagonal_inertia_and_a_moving_frame_take_the_general_path() -> None:
     # a lane with a tilted command (not the hold) and a lane past overflow still match the
     # reference runner: tests/unit/test_kernels.py flies the rest.
-    from dataclasses import replace
-
     from sitl.campaign import cases as cc
     from sitl.campaign.schema import DesignChoice
     from sitl.references import AttitudeHold
@@ -138,8 +193,6 @@ def test_non_diagonal_inertia_and_a_moving_frame_take_the_general_path() -> None
 
 
 def test_a_non_diagonal_inertia_flies_the_general_step() -> None:
-    from dataclasses import replace
-
     from sitl.campaign import cases as cc
     from sitl.campaign.schema import DesignChoice
     from sitl.runner import run
