@@ -34,6 +34,7 @@ import hashlib
 import os
 from pathlib import Path
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
 from numba import prange
@@ -60,6 +61,11 @@ def _cache_dir() -> str:
     return os.path.join(base, h.hexdigest()[:16])
 
 
+#: LLVM's inliner threshold for the kernels (its default, 275, leaves rk4_step, the statistics,
+#: the draws and the law as calls, each passing dozens of floats through memory; above their
+#: size every call is inlined into the loop: about 15 % less time per vehicle-step).
+INLINE_THRESHOLD = 20000
+llvm.set_option("", f"-inline-threshold={INLINE_THRESHOLD}")
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
@@ -86,113 +92,127 @@ DIST_HELD, DIST_TABLE = 0, 1
 NO = 11
 
 
-@numba.njit(cache=True)
-def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-         n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
-    q = (lf[i, F_Q], lf[i, F_Q + 1], lf[i, F_Q + 2], lf[i, F_Q + 3])
-    w = (lf[i, F_W], lf[i, F_W + 1], lf[i, F_W + 2])
+@numba.njit(inline="always")
+def _lane(i, lf, li, w0, h_us, n_steps):  # pragma: no cover - compiled
+    """Lane i's constants: the command, gains, bounds, navigation, disturbance kind, ellipse,
+    estimator inputs, the hold flag and the final window's first sample."""
     Rd = (lf[i, F_RD], lf[i, F_RD + 1], lf[i, F_RD + 2], lf[i, F_RD + 3], lf[i, F_RD + 4],
           lf[i, F_RD + 5], lf[i, F_RD + 6], lf[i, F_RD + 7], lf[i, F_RD + 8])
     Wd = (lf[i, F_WD], lf[i, F_WD + 1], lf[i, F_WD + 2])
     dWd = (lf[i, F_DWD], lf[i, F_DWD + 1], lf[i, F_DWD + 2])
-    kR, kW, c = lf[i, F_KR], lf[i, F_KW], lf[i, F_C]
-    dR, dE, a = lf[i, F_DR], lf[i, F_DE], lf[i, F_A]
-    kappa, chim = lf[i, F_KAPPA], lf[i, F_CHI]
+    gains = (lf[i, F_KR], lf[i, F_KW], lf[i, F_C], lf[i, F_DR], lf[i, F_DE], lf[i, F_A])
+    nav = (li[i, I_NAV], li[i, I_K0], li[i, I_K1], lf[i, F_KAPPA], lf[i, F_CHI])
+    ell = (lf[i, F_W11], lf[i, F_W12], lf[i, F_W22], lf[i, F_R], lf[i, F_EXISTS] != 0.0)
+    imu = (li[i, I_EST] != 0, lf[i, F_SG], lf[i, F_SA],  # an estimator lane (imu_lane)
+           (lf[i, F_BG], lf[i, F_BG + 1], lf[i, F_BG + 2]),
+           (lf[i, F_BA], lf[i, F_BA + 1], lf[i, F_BA + 2]))
+    return (i, Rd, Wd, dWd, gains, nav, ell, imu, li[i, I_TS], li[i, I_DIST] == DIST_TABLE,
+            trace.is_hold(Rd, Wd), trace.window_start(w0, h_us, n_steps))
+
+
+@numba.njit(inline="always")
+def _start(i, lf, hf, EK, n_steps):  # pragma: no cover - compiled
+    """Lane i's state before sample 0: q, Omega, rotor forces F, their command, the
+    disturbance torque, the statistics, the estimate (qh, bias, |a| filter, rate: aligned at
+    the truth, zero bias), next update, next disturbance draw, its index, measurements drawn,
+    samples recorded, outcome."""
+    q = (lf[i, F_Q], lf[i, F_Q + 1], lf[i, F_Q + 2], lf[i, F_Q + 3])
+    w = (lf[i, F_W], lf[i, F_W + 1], lf[i, F_W + 2])
     dM = (lf[i, F_DM], lf[i, F_DM + 1], lf[i, F_DM + 2])
-    W11, W12, W22, r = lf[i, F_W11], lf[i, F_W12], lf[i, F_W22], lf[i, F_R]
-    exists = lf[i, F_EXISTS] != 0.0
-    ts = li[i, I_TS]
-    kind, k0, k1 = li[i, I_NAV], li[i, I_K0], li[i, I_K1]
-    table = li[i, I_DIST] == DIST_TABLE
-    est = li[i, I_EST] != 0  # an estimator lane (sitl.kernels.imu_lane)
-    sg, sa = lf[i, F_SG], lf[i, F_SA]
-    bg = (lf[i, F_BG], lf[i, F_BG + 1], lf[i, F_BG + 2])
-    ba = (lf[i, F_BA], lf[i, F_BA + 1], lf[i, F_BA + 2])
-    qh = q  # the estimate: aligned at the truth, zero bias
-    bh = (0.0, 0.0, 0.0)
-    anorm = EK[4]
-    rate = w
+    return (q, w, (hf, hf, hf, hf), (0.0, 0.0, 0.0, 0.0), dM, trace.START, q, (0.0, 0.0, 0.0),
+            EK[4], w, 0, 0, 0, 0, n_steps + 1, RUNNING)
+
+
+@numba.njit(inline="always")
+def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h_us, n_steps,
+            period_us, EK, g, hist, keep):  # pragma: no cover - compiled
+    """Lane state S after plant sample k (sitl.loop.simulate with the InProcessSide): the
+    statistics of the sample; unless it is the last, at a controller update the state checks
+    (NAN, DIVERGED: the lane ends), the navigation draw, the law, the mixer and the actuator
+    model, then the disturbance and one RK4 step."""
+    i, Rd, Wd, dWd, gains, nav, ell, imu, ts, table, hold, k_win = L
+    (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas, n_rec,
+     outcome) = S
+    W11, W12, W22, r, exists = ell
+    R = quat.quat_to_mat(q)
+    ey, ex, nW = trace.sample_errors(R, w, Rd, Wd, hold)
+    st = trace.update(st, k, ey, ex, nW, W11, W12, W22, r, exists, k >= k_win)
+    if keep:
+        hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
+        hist[k, 4], hist[k, 5], hist[k, 6] = w
+    kind, k0, k1, kappa, chim = nav
+    est, sg, sa, bg, ba = imu
     dt_imu = h_us * 1e-6
-    p = (0.0, 0.0, 0.0)
-    v = (0.0, 0.0, 0.0)
-    F = (hf, hf, hf, hf)
-    F_cmd = (0.0, 0.0, 0.0, 0.0)
-    hold = trace.is_hold(Rd, Wd)
-    k_win = trace.window_start(w0, h_us, n_steps)
-    st = trace.START
-    next_t = 0
-    next_d = 0
-    jd = 0
-    n_meas = 0
-    n_rec = n_steps + 1
-    outcome = RUNNING
-    for k in range(n_steps + 1):
-        R = quat.quat_to_mat(q)
-        ey, ex, nW = trace.sample_errors(R, w, Rd, Wd, hold)
-        st = trace.update(st, k, ey, ex, nW, W11, W12, W22, r, exists, k >= k_win)
-        if keep:
-            hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
-            hist[k, 4], hist[k, 5], hist[k, 6] = w
-        if est:  # fcu.math.estimator.AttitudeEstimator.update on the simple IMU's sample k
-            gyro, acc = imu_lane.sample(q, w, g, k0, k1, k, sg, sa, bg, ba)
-            if k == 0:
-                rate = (gyro[0] - bh[0], gyro[1] - bh[1], gyro[2] - bh[2])
-            else:
-                (ox, oy, oz, spin, _, _, _, ex, ey, ez, anorm, _,
-                 _) = fe.correction(qh, bh, anorm, dt_imu, gyro[0], gyro[1], gyro[2], True, acc,
-                                    EK)
-                qh2, bh, ok = fe.integrate(qh, bh, ox, oy, oz, spin, ex, ey, ez, dt_imu, EK)
-                if ok:
-                    qh = qh2
-                rate = (ox, oy, oz)
-        if k == n_steps:
-            break
-        t = k * h_us
-        if t >= next_t:
-            # sitl.loop.state_lost
-            sR = 0.0
-            for j in range(9):
-                sR += R[j]
-            if not (np.isfinite(sR) and np.isfinite(w[0] + w[1] + w[2])):
-                outcome = NAN
-                n_rec = k + 1
-                break
-            if w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
-                outcome = DIVERGED
-                n_rec = k + 1
-                break
-            next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
-            # sitl.navigation.Navigation.measure (4.2)-(4.5)
-            if est:
-                Rb = quat.quat_to_mat(qh)
-                Ob = rate
-            elif kind == streams.NAV_NONE:
-                Rb = R
-                Ob = w
-            else:
-                phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
-                n_meas += 1
-                Rb = vec.mm(R, so3.rodrigues(phi))
-                Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
-            # fcu.math.controller.AttitudeController.tick
-            Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
-            if robust:
-                M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
-            else:
-                M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
-            if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
-                    and np.isfinite(M[2])):
-                outcome = NAN  # the mixer refuses it: sitl.runner halts the run with NAN
-                n_rec = k + 1
-                break
-            f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-            F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
-        if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
-            dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
-            jd += 1
-            next_d = (t // period_us + 1) * period_us
-        q, w, p, v, F = sp.rk4_step(P, q, w, p, v, F, F_cmd, dM)
-    if outcome == RUNNING:  # sitl.loop.end_state_lost
+    if est:  # fcu.math.estimator.AttitudeEstimator.update on the simple IMU's sample k
+        gyro, acc = imu_lane.sample(q, w, g, k0, k1, k, sg, sa, bg, ba)
+        if k == 0:
+            rate = (gyro[0] - bh[0], gyro[1] - bh[1], gyro[2] - bh[2])
+        else:
+            (ox, oy, oz, spin, _, _, _, ex, ey, ez, anorm, _,
+             _) = fe.correction(qh, bh, anorm, dt_imu, gyro[0], gyro[1], gyro[2], True, acc,
+                                EK)
+            qh2, bh, ok = fe.integrate(qh, bh, ox, oy, oz, spin, ex, ey, ez, dt_imu, EK)
+            if ok:
+                qh = qh2
+            rate = (ox, oy, oz)
+    if k == n_steps:
+        return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
+                n_rec, outcome)
+    t = k * h_us
+    if t >= next_t:
+        # sitl.loop.state_lost
+        sR = 0.0
+        for j in range(9):
+            sR += R[j]
+        if not (np.isfinite(sR) and np.isfinite(w[0] + w[1] + w[2])):
+            outcome = NAN
+        elif w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
+            outcome = DIVERGED
+        if outcome != RUNNING:
+            return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
+                    k + 1, outcome)
+        next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
+        # sitl.navigation.Navigation.measure (4.2)-(4.5)
+        if est:
+            Rb = quat.quat_to_mat(qh)
+            Ob = rate
+        elif kind == streams.NAV_NONE:
+            Rb = R
+            Ob = w
+        else:
+            phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
+            n_meas += 1
+            Rb = vec.mm(R, so3.rodrigues(phi))
+            Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
+        # fcu.math.controller.AttitudeController.tick
+        kR, kW, c, dR, dE, a = gains
+        Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
+        if robust:
+            M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
+        else:
+            M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
+        if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
+                and np.isfinite(M[2])):
+            # the mixer refuses it: sitl.runner halts the run with NAN
+            return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
+                    k + 1, NAN)
+        f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
+        F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
+    if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
+        dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
+        jd += 1
+        next_d = (t // period_us + 1) * period_us
+    z = (0.0, 0.0, 0.0)  # p, v: attitude only
+    q, w, _, _, F = sp.rk4_step(P, q, w, z, z, F, F_cmd, dM)
+    return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas, n_rec,
+            outcome)
+
+
+@numba.njit(inline="always")
+def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
+    """Lane i's outputs from its state S after the run (sitl.loop.end_state_lost)."""
+    q, w, st, n_rec, outcome = S[0], S[1], S[5], S[14], S[15]
+    if outcome == RUNNING:
         if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])
                 and np.isfinite(q[3]) and np.isfinite(w[0]) and np.isfinite(w[1])
                 and np.isfinite(w[2])):
@@ -200,30 +220,84 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
         elif w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
             outcome = DIVERGED
     acc = trace.finish(st)
-    for j in range(NO):
-        out_f[i, j] = acc[j]
+    for m in range(NO):
+        out_f[i, m] = acc[m]
     out_i[i, 0] = n_rec
     out_i[i, 1] = outcome
+
+
+#: Lanes flown together by one _fly call (their dependency chains overlap in the core).
+WAYS = 4
+
+
+@numba.njit(cache=True)
+def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
+         n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
+    """Lanes i .. i + n - 1 (1 <= n <= WAYS) flown together, sample by sample: their
+    dependency chains (RK4 stages, the law) overlap in the core; each lane's arithmetic is
+    its own (the same bits alone or together). ``keep``: lane i's history into hist."""
+    i1, i2, i3 = min(i + 1, i + n - 1), min(i + 2, i + n - 1), min(i + 3, i + n - 1)
+    L0 = _lane(i, lf, li, w0, h_us, n_steps)
+    L1 = _lane(i1, lf, li, w0, h_us, n_steps)
+    L2 = _lane(i2, lf, li, w0, h_us, n_steps)
+    L3 = _lane(i3, lf, li, w0, h_us, n_steps)
+    S0 = _start(i, lf, hf, EK, n_steps)
+    S1 = _start(i1, lf, hf, EK, n_steps)
+    S2 = _start(i2, lf, hf, EK, n_steps)
+    S3 = _start(i3, lf, hf, EK, n_steps)
+    for k in range(n_steps + 1):
+        on0 = S0[15] == RUNNING
+        on1 = n > 1 and S1[15] == RUNNING
+        on2 = n > 2 and S2[15] == RUNNING
+        on3 = n > 3 and S3[15] == RUNNING
+        if not (on0 or on1 or on2 or on3):
+            break
+        if on0:
+            S0 = _sample(k, L0, S0, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+                         h_us, n_steps, period_us, EK, g, hist, keep)
+        if on1:
+            S1 = _sample(k, L1, S1, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+                         h_us, n_steps, period_us, EK, g, hist, False)
+        if on2:
+            S2 = _sample(k, L2, S2, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+                         h_us, n_steps, period_us, EK, g, hist, False)
+        if on3:
+            S3 = _sample(k, L3, S3, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+                         h_us, n_steps, period_us, EK, g, hist, False)
+    _finish(i, S0, spin2, out_f, out_i)
+    if n > 1:
+        _finish(i1, S1, spin2, out_f, out_i)
+    if n > 2:
+        _finish(i2, S2, spin2, out_f, out_i)
+    if n > 3:
+        _finish(i3, S3, spin2, out_f, out_i)
 
 
 @numba.njit(cache=True, parallel=True)
 def fly_lanes(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
               n_steps, period_us, w0, EK, g, out_f, out_i):  # pragma: no cover - compiled
-    """Every lane of the batch, lanes spread over the cores (prange)."""
+    """Every lane of the batch, WAYS at a time (_fly), spread over the cores (prange)."""
     hist = np.zeros((1, 7))
-    for i in prange(lf.shape[0]):
-        _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, False)
+    n = lf.shape[0]
+    for m in prange((n + WAYS - 1) // WAYS):
+        _fly(WAYS * m, min(WAYS, n - WAYS * m), lf, li, dtab, P, J, Ji, robust, thrust, fmax,
+             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, g, out_f, out_i, hist,
+             False)
 
 
 @numba.njit(cache=True)
 def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
                n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover
-    """Every lane, one after the other on this thread; ``keep``: lane 0's history (q, Omega
-    of every plant sample) into hist (n_steps + 1, 7) (the single-vehicle loop)."""
-    for i in range(lf.shape[0]):
-        _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep and i == 0)
+    """Every lane, WAYS at a time (_fly) one after the other on this thread; ``keep``: lane
+    0's history (q, Omega of every plant sample) into hist (n_steps + 1, 7), lane 0 flown
+    alone (the single-vehicle loop)."""
+    n = lf.shape[0]
+    m = 0
+    while m < n:
+        c = 1 if keep and m == 0 else min(WAYS, n - m)
+        _fly(m, c, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
+             n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep and m == 0)
+        m += c
 
 
 @numba.njit(cache=True)

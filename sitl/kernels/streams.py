@@ -68,14 +68,36 @@ def unit(base: int, j: int) -> float:
     return (x + 0.5) * _INV32
 
 
+def cube(base: int, j: int) -> tuple[float, float, float, bool]:
+    """The point of draws j, j + 1, j + 2 of base, uniform in the cube [-1, 1]^3, and whether
+    it lies in the unit ball (a rejection try)."""
+    x = 2.0 * unit(base, j) - 1.0
+    y = 2.0 * unit(base, j + 1) - 1.0
+    z = 2.0 * unit(base, j + 2) - 1.0
+    return x, y, z, x * x + y * y + z * z <= 1.0
+
+
 def in_ball(base: int, j0: int, radius: float) -> tuple[float, float, float]:
-    """A point uniform in the ball |x| <= radius, from draws j0, j0 + 1, ... of base."""
-    for t in range(64):
-        j = j0 + 3 * t
-        x = 2.0 * unit(base, j) - 1.0
-        y = 2.0 * unit(base, j + 1) - 1.0
-        z = 2.0 * unit(base, j + 2) - 1.0
-        if x * x + y * y + z * z <= 1.0:
+    """A point uniform in the ball |x| <= radius, from draws j0, j0 + 1, ... of base: the
+    first of the tries t = 0, 1, ... (draws j0 + 3 t ...) that lies in the unit ball."""
+    # The first three tries at once, the first accepted one picked by 0 / 1 weights: no
+    # branch on each try's coin flip (a rejection has probability 1 - pi/6 = 0.48), which
+    # the compiled loop would mispredict half the time. Exact: one weight is 1.0, the
+    # others 0.0, and x + 0 * y == x for the finite, nonzero or +0.0 coordinates here.
+    x0, y0, z0, a0 = cube(base, j0)
+    x1, y1, z1, a1 = cube(base, j0 + 3)
+    x2, y2, z2, a2 = cube(base, j0 + 6)
+    m0 = a0 * 1.0
+    n0 = 1.0 - m0
+    m1 = n0 * (a1 * 1.0)
+    n1 = n0 - m1
+    m2 = n1 * (a2 * 1.0)
+    if n1 - m2 == 0.0:  # one of them accepted (all three rejected: 11 %)
+        return (radius * (m0 * x0 + m1 * x1 + m2 * x2), radius * (m0 * y0 + m1 * y1 + m2 * y2),
+                radius * (m0 * z0 + m1 * z1 + m2 * z2))
+    for t in range(3, 64):
+        x, y, z, inside = cube(base, j0 + 3 * t)
+        if inside:
             return (radius * x, radius * y, radius * z)
     return (0.0, 0.0, 0.0)  # probability below 1e-20
 
@@ -113,4 +135,4 @@ def nav_errors(kind: int, k0: int, k1: int, n: int, kappa_max: float, chi_max: f
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (mix32, base_word, unit, in_ball, direction, nav_errors)
+KERNELS = (mix32, base_word, unit, cube, in_ball, direction, nav_errors)

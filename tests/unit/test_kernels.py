@@ -99,6 +99,32 @@ def test_plant_step_compiled_equals_interpreted(lag: float, attitude_only: bool)
         s = sp.PlantState(*nxt)
 
 
+def _ball_one_by_one(base: int, j0: int, radius: float) -> tuple[float, float, float]:
+    """Rejection from the cube, one try after the other: the plain statement of in_ball."""
+    for t in range(64):
+        j = j0 + 3 * t
+        x, y, z = (2.0 * streams.unit(base, j + m) - 1.0 for m in range(3))
+        if x * x + y * y + z * z <= 1.0:
+            return (radius * x, radius * y, radius * z)
+    return (0.0, 0.0, 0.0)
+
+
+def test_ball_draws_are_the_first_accepted_try() -> None:
+    ball = _jit(streams.in_ball)
+    rng = random.Random("ball")
+    k0, k1 = streams.stream_key("navigation:7")
+    tries = []
+    for n in range(20000):
+        b = streams.base_word(k0, k1, n if n < 10000 else rng.getrandbits(32))
+        for j0, radius in ((0, 0.05), (streams.J_SECOND, 0.2)):
+            ref = _ball_one_by_one(b, j0, radius)
+            assert streams.in_ball(b, j0, radius) == ref
+            assert ball(b, j0, radius) == ref
+        tries.append(next(t for t in range(64) if streams.cube(b, 3 * t)[3]))
+    # every path of the batched first three tries is taken (try 0, 1, 2 and the loop)
+    assert {0, 1, 2} <= set(tries) and max(tries) >= 3
+
+
 def test_streams_compiled_equal_interpreted() -> None:
     nav, mix32 = _jit(streams.nav_errors), _jit(streams.mix32)
     rng = random.Random("streams")
