@@ -17,6 +17,12 @@ The on-disk cache lives in ``<NUMBA_CACHE_DIR or ~/.cache/so3_attitude/numba>/<t
 a hash of every source file above: numba's own cache checks only this file's time stamp, not
 those of the functions it inlines, so a change to any of them picks a fresh directory.
 
+Speed (benchmarks/README.md, "Compiled kernels"): every call is inlined into the loop (LLVM's
+inliner threshold raised, ``INLINE_THRESHOLD``), and ``WAYS`` lanes are flown together, one
+plant sample of each in turn (``_fly``): their latency-bound chains (the RK4 stages, the law,
+the mixer) overlap in the core, while each lane's arithmetic stays its own (the same bits alone
+or together, tests/unit/test_kernels.py).
+
 The loop is sitl.loop.simulate's with the InProcessSide (read them): at every plant step,
 the statistics of the sample, then at a controller update the state checks (NAN, DIVERGED),
 the navigation draw, the law, the mixer and the actuator model, then the disturbance and one

@@ -62,8 +62,9 @@ def sample_errors(R: tuple[float, ...], Om: tuple[float, float, float],
     """(|eR|, 1 - Psi, |eW| rad/s) of sitl.metrics.true_errors for one sample (theta =
     atan2(|eR|, 1 - Psi)); ``hold``: is_hold(Rd, Wd)."""
     R0, R1, R2, R3, R4, R5, R6, R7, R8 = R
-    if hold and (abs(R0) + abs(R1) + abs(R2) + abs(R3) + abs(R4) + abs(R5) + abs(R6)
-                 + abs(R7) + abs(R8)) < INF:
+    # the hold's X = R^T needs a finite R: a sum with a non-finite term is not finite (an
+    # overflowing sum of finite terms just takes the general products)
+    if hold and abs(R0 + R1 + R2 + R3 + R4 + R5 + R6 + R7 + R8) < INF:
         X0, X1, X2, X3, X4, X5, X6, X7, X8 = R0, R3, R6, R1, R4, R7, R2, R5, R8  # R^T
         w0, w1, w2 = Om
     else:

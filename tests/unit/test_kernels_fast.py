@@ -129,8 +129,8 @@ def test_errors_and_statistics_are_the_plain_reductions() -> None:
             else:
                 v = tuple(a * x + 1e-3 * rng.gauss(0.0, 1.0) for x in phi)
             R = rodrigues(v)
-            if trial == 7 and k == 300:
-                R = (math.nan, *R[1:])
+            if trial in (6, 7) and k == 300:  # a non-finite R takes the full products
+                R = (math.nan if trial == 7 else math.inf, *R[1:])
             Om = tuple(a * x for x in om)
             e = _full_errors(R, Om, Rd, Wd)
             ref = _naive_update(ref, k, *e, W11, W12, W22, r, exists, w0, h_us)
