@@ -1,7 +1,7 @@
 """The compiled kernels (sitl.kernels.compiled) against the interpreted runner, in one run.
 
     .venv/bin/python benchmarks/bench_kernels.py [--duration 5] [--quick] [--json]
-                                                 [--skip-dask] [--skip-cold]
+                                                 [--skip-dask] [--skip-cold] [--before REV]
 
 Closed loop as benchmarks/bench_sitl.py: the thesis vehicle, 1 kHz plant (RK4, 1 ms step),
 Ts = 4 ms, robust law (4.13), zero-mean random navigation errors, estimator off; stabilize
@@ -18,7 +18,11 @@ cases (random axes, 0-170 deg, 0-200 deg/s) of ``--duration`` s. Tables:
 - processes: whole-process wall times (``sitl run stabilize --duration 60``, a small
   ``tools/campaign run``, warm cache);
 - fcu tick: ``AttitudeController.tick`` now, beside the code before the kernels (HEAD's
-  fcu/math/laws.py, mixer.py, controller.py loaded from git under other names).
+  fcu/math/laws.py, mixer.py, controller.py loaded from git under other names);
+- before/after (``--before REV``): the kernels of this tree and of git revision REV (its
+  files exported to a temporary directory) on the same 128 cases, one thread, thread CPU time
+  per vehicle-step, best of 5 in each of 3 processes per tree, the trees' processes taking
+  turns (other sessions' load hits both alike), navigation lanes and estimator lanes.
 """
 
 from __future__ import annotations
@@ -253,6 +257,50 @@ def fcu_tick() -> dict[str, float]:
     return out
 
 
+_AB = """
+import sys, time
+import numpy as np
+import benchmarks.bench_kernels as b
+from sitl.campaign import batch as cb
+n, est = 128, sys.argv[1] == "est"
+imu = cb.LaneImu(gyro_noise=0.003, accel_noise=0.05, gyro_bias=(0.01, -0.005, 0.002),
+                 accel_bias=(0.05, 0.0, -0.02)) if est else None
+specs = b._specs(n, 5.0)
+cb.run_batch(specs[:2], threads=1, imu=imu)
+kc = cb.kernels()
+args = cb._inputs(specs, imu)["args"]
+best = 1e9
+for _ in range(5):
+    out_f, out_i = np.zeros((n, kc.NO)), np.zeros((n, 2), dtype=np.int64)
+    t0 = time.thread_time()
+    kc.fly_serial(*args, out_f, out_i, np.zeros((1, 7)), False)
+    best = min(best, time.thread_time() - t0)
+print(best / (n * 5000) * 1e9)
+"""
+
+
+def before_after(rev: str, rounds: int = 3) -> list[dict[str, Any]]:
+    """ns per vehicle-step (one thread, thread CPU time) of this tree's kernels and REV's."""
+    out = []
+    with tempfile.TemporaryDirectory() as d:
+        tar = subprocess.run(["git", "archive", rev], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", d], input=tar.stdout, check=True)
+        trees = {"this tree": ROOT, rev: Path(d)}
+        for mode in ("nav", "est"):
+            best = dict.fromkeys(trees, float("inf"))
+            for _ in range(rounds):
+                for label, root in trees.items():
+                    r = subprocess.run([PY, "-c", _AB, mode], env=ENV | {"PYTHONPATH": str(root)},
+                                       cwd=root, capture_output=True, text=True, check=True)
+                    best[label] = min(best[label], float(r.stdout.split()[-1]))
+            for label, ns in best.items():
+                out.append({"what": f"{label}, {'estimator' if mode == 'est' else 'navigation'}"
+                            " lanes, 128 x 5 s, 1 thread", "ns_per_vehicle_step": ns,
+                            "veh_s_per_s_cpu": 1e6 / ns})
+    out.append({"what": "load average at the end (1 min)", "load": os.getloadavg()[0]})
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=5.0)
@@ -260,6 +308,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--skip-cold", action="store_true")
+    ap.add_argument("--before", metavar="REV", help="also time REV's kernels, interleaved")
     a = ap.parse_args()
     sizes = [16, 64] if a.quick else [16, 64, 256, 1024]
     res: dict[str, Any] = {"machine": platform.platform(), "cpus": os.cpu_count(),
@@ -271,6 +320,8 @@ def main() -> int:
     res["lanes"] = lanes(a.duration, sizes, 4 if a.quick else 8)
     res["campaign"] = campaign(a.duration, 64 if a.quick else 256, not a.skip_dask)
     res["processes"] = processes()
+    if a.before:
+        res["before_after"] = before_after(a.before)
     res["load_after"] = os.getloadavg()[0]
     if a.json:
         print(json.dumps(res, indent=1))

@@ -232,51 +232,36 @@ def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
     out_i[i, 1] = outcome
 
 
-#: Lanes flown together by one _fly call (their dependency chains overlap in the core).
-WAYS = 4
+#: Lanes flown together by one _fly call (their dependency chains overlap in the core; three
+#: or four together measured no faster than two, at twice the compile time).
+WAYS = 2
 
 
 @numba.njit(cache=True)
 def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
          n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
-    """Lanes i .. i + n - 1 (1 <= n <= WAYS) flown together, sample by sample: their
+    """Lanes i .. i + n - 1 (n = 1 or WAYS = 2) flown together, sample by sample: their
     dependency chains (RK4 stages, the law) overlap in the core; each lane's arithmetic is
     its own (the same bits alone or together). ``keep``: lane i's history into hist."""
-    i1, i2, i3 = min(i + 1, i + n - 1), min(i + 2, i + n - 1), min(i + 3, i + n - 1)
-    L0 = _lane(i, lf, li, w0, h_us, n_steps)
-    L1 = _lane(i1, lf, li, w0, h_us, n_steps)
-    L2 = _lane(i2, lf, li, w0, h_us, n_steps)
-    L3 = _lane(i3, lf, li, w0, h_us, n_steps)
-    S0 = _start(i, lf, hf, EK, n_steps)
-    S1 = _start(i1, lf, hf, EK, n_steps)
-    S2 = _start(i2, lf, hf, EK, n_steps)
-    S3 = _start(i3, lf, hf, EK, n_steps)
+    j = i + n - 1
+    La = _lane(i, lf, li, w0, h_us, n_steps)
+    Lb = _lane(j, lf, li, w0, h_us, n_steps)
+    Sa = _start(i, lf, hf, EK, n_steps)
+    Sb = _start(j, lf, hf, EK, n_steps)
     for k in range(n_steps + 1):
-        on0 = S0[15] == RUNNING
-        on1 = n > 1 and S1[15] == RUNNING
-        on2 = n > 2 and S2[15] == RUNNING
-        on3 = n > 3 and S3[15] == RUNNING
-        if not (on0 or on1 or on2 or on3):
+        on_a = Sa[15] == RUNNING
+        on_b = n > 1 and Sb[15] == RUNNING
+        if not (on_a or on_b):
             break
-        if on0:
-            S0 = _sample(k, L0, S0, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+        if on_a:
+            Sa = _sample(k, La, Sa, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
                          h_us, n_steps, period_us, EK, g, hist, keep)
-        if on1:
-            S1 = _sample(k, L1, S1, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+        if on_b:
+            Sb = _sample(k, Lb, Sb, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
                          h_us, n_steps, period_us, EK, g, hist, False)
-        if on2:
-            S2 = _sample(k, L2, S2, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
-                         h_us, n_steps, period_us, EK, g, hist, False)
-        if on3:
-            S3 = _sample(k, L3, S3, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
-                         h_us, n_steps, period_us, EK, g, hist, False)
-    _finish(i, S0, spin2, out_f, out_i)
+    _finish(i, Sa, spin2, out_f, out_i)
     if n > 1:
-        _finish(i1, S1, spin2, out_f, out_i)
-    if n > 2:
-        _finish(i2, S2, spin2, out_f, out_i)
-    if n > 3:
-        _finish(i3, S3, spin2, out_f, out_i)
+        _finish(j, Sb, spin2, out_f, out_i)
 
 
 @numba.njit(cache=True, parallel=True)

@@ -189,6 +189,8 @@ def test_a_lane_gives_the_same_row_alone_and_in_any_batch() -> None:
     for i in (0, 6, 12):
         assert cb.run_batch([specs[i]]) == [whole[i]]
     assert cb.run_batch(specs[3:9], threads=1) == whole[3:9]
+    # other partners (lanes fly in pairs: sitl.kernels.compiled.WAYS), the last one alone
+    assert cb.run_batch(specs[1:], threads=1) == whole[1:]
     assert cb.run_batch(specs + specs[:5], threads=2) == whole + whole[:5]
 
 
