@@ -5,13 +5,14 @@ on floats and tuples: the law, the errors and the mixer in fcu.math.kernels (the
 them in CPython and never imports numba), the plant's RK4 step and its actuator model in
 sitl.plant (``rk4_step``, ``forces_of_controls``), the navigation draws in
 sitl.kernels.streams, the campaign statistics in sitl.kernels.trace, and the small helpers
-they call (fcu.math.quat.quat_to_mat, fcu.math.vec.mm, fcu.math.so3.rodrigues). This module
+they call (fcu.math.quat.quat_to_mat, fcu.math.vec, fcu.math.so3.rodrigues). This module
 registers each of those function objects with ``numba.extending.register_jitable``: numba
 then compiles any call to them from jitted code (and their calls to one another, resolved
 through their own modules' globals) from their Python source, while the objects themselves
-stay the plain functions the interpreter runs. The two loops below are this module's own,
-compiled with ``cache=True`` and without fastmath (so LLVM neither reassociates nor fuses
-multiply-adds: IEEE operations in the source's order, the interpreter's bits).
+stay the plain functions the interpreter runs. The loops below (and their per-lane pieces)
+are this module's own, compiled with ``cache=True`` and without fastmath (so LLVM neither
+reassociates nor fuses multiply-adds: IEEE operations in the source's order, the
+interpreter's bits).
 
 The on-disk cache lives in ``<NUMBA_CACHE_DIR or ~/.cache/so3_attitude/numba>/<tag>``, the tag
 a hash of every source file above: numba's own cache checks only this file's time stamp, not
@@ -77,7 +78,8 @@ numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (b
 
 for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fe.KERNELS,
            *imu_lane.KERNELS, sp.rk4_step,
-           sp.forces_of_controls, quat.quat_to_mat, vec.mm, so3.rodrigues):
+           sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,
+           so3.rodrigues):
     register_jitable(_f)
 
 #: Lane outcome codes (out_i[:, 4]).

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+from fcu.math import vec
 from fcu.math.quat import quat_to_mat  # noqa: F401 - sitl.campaign.batch uses it
 
 RAD2DEG = 180.0 / math.pi  # numpy's degrees multiplies by this (math.degrees divides)
@@ -65,23 +66,13 @@ def sample_errors(R: tuple[float, ...], Om: tuple[float, float, float],
     # the hold's X = R^T needs a finite R: a sum with a non-finite term is not finite (an
     # overflowing sum of finite terms just takes the general products)
     if hold and abs(R0 + R1 + R2 + R3 + R4 + R5 + R6 + R7 + R8) < INF:
-        X0, X1, X2, X3, X4, X5, X6, X7, X8 = R0, R3, R6, R1, R4, R7, R2, R5, R8  # R^T
+        X = vec.transpose(R)
         w0, w1, w2 = Om
     else:
-        D0, D1, D2, D3, D4, D5, D6, D7, D8 = Rd
-        X0 = R0 * D0 + R3 * D3 + R6 * D6  # X = R^T Rd
-        X1 = R0 * D1 + R3 * D4 + R6 * D7
-        X2 = R0 * D2 + R3 * D5 + R6 * D8
-        X3 = R1 * D0 + R4 * D3 + R7 * D6
-        X4 = R1 * D1 + R4 * D4 + R7 * D7
-        X5 = R1 * D2 + R4 * D5 + R7 * D8
-        X6 = R2 * D0 + R5 * D3 + R8 * D6
-        X7 = R2 * D1 + R5 * D4 + R8 * D7
-        X8 = R2 * D2 + R5 * D5 + R8 * D8
-        d0, d1, d2 = Wd
-        w0 = Om[0] - (X0 * d0 + X1 * d1 + X2 * d2)  # (3.12)
-        w1 = Om[1] - (X3 * d0 + X4 * d1 + X5 * d2)
-        w2 = Om[2] - (X6 * d0 + X7 * d1 + X8 * d2)
+        X = vec.mtm(R, Rd)  # X = R^T Rd
+        b = vec.mv(X, Wd)
+        w0, w1, w2 = Om[0] - b[0], Om[1] - b[1], Om[2] - b[2]  # (3.12)
+    X0, X1, X2, X3, X4, X5, X6, X7, X8 = X
     # A = X^T - X; eR = vee(A) / 2 (3.8), as true_errors writes it
     e0 = 0.5 * ((X5 - X7) - (X7 - X5)) * 0.5
     e1 = 0.5 * ((X6 - X2) - (X2 - X6)) * 0.5
