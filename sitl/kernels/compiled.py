@@ -5,17 +5,24 @@ on floats and tuples: the law, the errors and the mixer in fcu.math.kernels (the
 them in CPython and never imports numba), the plant's RK4 step and its actuator model in
 sitl.plant (``rk4_step``, ``forces_of_controls``), the navigation draws in
 sitl.kernels.streams, the campaign statistics in sitl.kernels.trace, and the small helpers
-they call (fcu.math.quat.quat_to_mat, fcu.math.vec.mm, fcu.math.so3.rodrigues). This module
+they call (fcu.math.quat.quat_to_mat, fcu.math.vec, fcu.math.so3.rodrigues). This module
 registers each of those function objects with ``numba.extending.register_jitable``: numba
 then compiles any call to them from jitted code (and their calls to one another, resolved
 through their own modules' globals) from their Python source, while the objects themselves
-stay the plain functions the interpreter runs. The two loops below are this module's own,
-compiled with ``cache=True`` and without fastmath (so LLVM neither reassociates nor fuses
-multiply-adds: IEEE operations in the source's order, the interpreter's bits).
+stay the plain functions the interpreter runs. The loops below (and their per-lane pieces)
+are this module's own, compiled with ``cache=True`` and without fastmath (so LLVM neither
+reassociates nor fuses multiply-adds: IEEE operations in the source's order, the
+interpreter's bits).
 
 The on-disk cache lives in ``<NUMBA_CACHE_DIR or ~/.cache/so3_attitude/numba>/<tag>``, the tag
 a hash of every source file above: numba's own cache checks only this file's time stamp, not
 those of the functions it inlines, so a change to any of them picks a fresh directory.
+
+Speed (benchmarks/README.md, "Compiled kernels"): every call is inlined into the loop (LLVM's
+inliner threshold raised, ``INLINE_THRESHOLD``), and ``WAYS`` lanes are flown together, one
+plant sample of each in turn (``_fly``): their latency-bound chains (the RK4 stages, the law,
+the mixer) overlap in the core, while each lane's arithmetic stays its own (the same bits alone
+or together, tests/unit/test_kernels.py).
 
 The loop is sitl.loop.simulate's with the InProcessSide (read them): at every plant step,
 the statistics of the sample, then at a controller update the state checks (NAN, DIVERGED),
@@ -26,17 +33,15 @@ none/constant/random, motor lag allowed; no faults, no sitl.imu. Estimator lanes
 (lane_i[:, I_EST]) fly the law on fcu.math.estimator's estimate (its ``correction`` and
 ``integrate``, compiled) from the simple IMU of sitl.kernels.imu_lane at every plant step
 (not the reference runner's ``--nav estimator``: see that module for what differs).
-The specialised arithmetic of sitl.kernels.fast (diagonal J, the hold command, statistics
-with one atan2 only where a maximum may change) gives the general functions' bits.
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 from pathlib import Path
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
 from numba import prange
@@ -46,9 +51,9 @@ from fcu.math import estimator as fe
 from fcu.math import kernels as fk
 from fcu.math import quat, so3, vec
 from sitl import plant as sp
-from sitl.kernels import fast, imu_lane, streams, trace
+from sitl.kernels import imu_lane, streams, trace
 
-_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fast, fe, imu_lane)
+_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fe, imu_lane)
 
 
 def _cache_dir() -> str:
@@ -63,12 +68,18 @@ def _cache_dir() -> str:
     return os.path.join(base, h.hexdigest()[:16])
 
 
+#: LLVM's inliner threshold for the kernels (its default, 275, leaves rk4_step, the statistics,
+#: the draws and the law as calls, each passing dozens of floats through memory; above their
+#: size every call is inlined into the loop: about 15 % less time per vehicle-step).
+INLINE_THRESHOLD = 20000
+llvm.set_option("", f"-inline-threshold={INLINE_THRESHOLD}")
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
-for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fast.KERNELS, *fe.KERNELS,
+for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fe.KERNELS,
            *imu_lane.KERNELS, sp.rk4_step,
-           sp.forces_of_controls, quat.quat_to_mat, vec.mm, so3.rodrigues):
+           sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,
+           so3.rodrigues):
     register_jitable(_f)
 
 #: Lane outcome codes (out_i[:, 4]).
@@ -89,157 +100,197 @@ DIST_HELD, DIST_TABLE = 0, 1
 NO = 11
 
 
-@numba.njit(cache=True)
-def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-         n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
-    q = (lf[i, F_Q], lf[i, F_Q + 1], lf[i, F_Q + 2], lf[i, F_Q + 3])
-    w = (lf[i, F_W], lf[i, F_W + 1], lf[i, F_W + 2])
+@numba.njit(inline="always")
+def _lane(i, lf, li, w0, h_us, n_steps):  # pragma: no cover - compiled
+    """Lane i's constants: the command, gains, bounds, navigation, disturbance kind, ellipse,
+    estimator inputs, the hold flag and the final window's first sample."""
     Rd = (lf[i, F_RD], lf[i, F_RD + 1], lf[i, F_RD + 2], lf[i, F_RD + 3], lf[i, F_RD + 4],
           lf[i, F_RD + 5], lf[i, F_RD + 6], lf[i, F_RD + 7], lf[i, F_RD + 8])
     Wd = (lf[i, F_WD], lf[i, F_WD + 1], lf[i, F_WD + 2])
     dWd = (lf[i, F_DWD], lf[i, F_DWD + 1], lf[i, F_DWD + 2])
-    kR, kW, c = lf[i, F_KR], lf[i, F_KW], lf[i, F_C]
-    dR, dE, a = lf[i, F_DR], lf[i, F_DE], lf[i, F_A]
-    kappa, chim = lf[i, F_KAPPA], lf[i, F_CHI]
+    gains = (lf[i, F_KR], lf[i, F_KW], lf[i, F_C], lf[i, F_DR], lf[i, F_DE], lf[i, F_A])
+    nav = (li[i, I_NAV], li[i, I_K0], li[i, I_K1], lf[i, F_KAPPA], lf[i, F_CHI])
+    ell = (lf[i, F_W11], lf[i, F_W12], lf[i, F_W22], lf[i, F_R], lf[i, F_EXISTS] != 0.0)
+    imu = (li[i, I_EST] != 0, lf[i, F_SG], lf[i, F_SA],  # an estimator lane (imu_lane)
+           (lf[i, F_BG], lf[i, F_BG + 1], lf[i, F_BG + 2]),
+           (lf[i, F_BA], lf[i, F_BA + 1], lf[i, F_BA + 2]))
+    return (i, Rd, Wd, dWd, gains, nav, ell, imu, li[i, I_TS], li[i, I_DIST] == DIST_TABLE,
+            trace.is_hold(Rd, Wd), trace.window_start(w0, h_us, n_steps))
+
+
+@numba.njit(inline="always")
+def _start(i, lf, hf, EK, n_steps):  # pragma: no cover - compiled
+    """Lane i's state before sample 0: q, Omega, rotor forces F, their command, the
+    disturbance torque, the statistics, the estimate (qh, bias, |a| filter, rate: aligned at
+    the truth, zero bias), next update, next disturbance draw, its index, measurements drawn,
+    samples recorded, outcome."""
+    q = (lf[i, F_Q], lf[i, F_Q + 1], lf[i, F_Q + 2], lf[i, F_Q + 3])
+    w = (lf[i, F_W], lf[i, F_W + 1], lf[i, F_W + 2])
     dM = (lf[i, F_DM], lf[i, F_DM + 1], lf[i, F_DM + 2])
-    W11, W12, W22, r = lf[i, F_W11], lf[i, F_W12], lf[i, F_W22], lf[i, F_R]
-    exists = lf[i, F_EXISTS] != 0.0
-    ts = li[i, I_TS]
-    kind, k0, k1 = li[i, I_NAV], li[i, I_K0], li[i, I_K1]
-    table = li[i, I_DIST] == DIST_TABLE
-    est = li[i, I_EST] != 0  # an estimator lane (sitl.kernels.imu_lane)
-    sg, sa = lf[i, F_SG], lf[i, F_SA]
-    bg = (lf[i, F_BG], lf[i, F_BG + 1], lf[i, F_BG + 2])
-    ba = (lf[i, F_BA], lf[i, F_BA + 1], lf[i, F_BA + 2])
-    qh = q  # the estimate: aligned at the truth, zero bias
-    bh = (0.0, 0.0, 0.0)
-    anorm = EK[4]
-    rate = w
+    return (q, w, (hf, hf, hf, hf), (0.0, 0.0, 0.0, 0.0), dM, trace.START, q, (0.0, 0.0, 0.0),
+            EK[4], w, 0, 0, 0, 0, n_steps + 1, RUNNING)
+
+
+@numba.njit(inline="always")
+def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h_us, n_steps,
+            period_us, EK, g, hist, keep):  # pragma: no cover - compiled
+    """Lane state S after plant sample k (sitl.loop.simulate with the InProcessSide): the
+    statistics of the sample; unless it is the last, at a controller update the state checks
+    (NAN, DIVERGED: the lane ends), the navigation draw, the law, the mixer and the actuator
+    model, then the disturbance and one RK4 step."""
+    i, Rd, Wd, dWd, gains, nav, ell, imu, ts, table, hold, k_win = L
+    (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas, n_rec,
+     outcome) = S
+    W11, W12, W22, r, exists = ell
+    R = quat.quat_to_mat(q)
+    ey, ex, nW = trace.sample_errors(R, w, Rd, Wd, hold)
+    st = trace.update(st, k, ey, ex, nW, W11, W12, W22, r, exists, k >= k_win)
+    if keep:
+        hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
+        hist[k, 4], hist[k, 5], hist[k, 6] = w
+    kind, k0, k1, kappa, chim = nav
+    est, sg, sa, bg, ba = imu
     dt_imu = h_us * 1e-6
-    p = (0.0, 0.0, 0.0)
-    v = (0.0, 0.0, 0.0)
-    F = (hf, hf, hf, hf)
-    F_cmd = (0.0, 0.0, 0.0, 0.0)
-    # Specialisations (sitl.kernels.fast: the same bits): diagonal J and J^-1, the command
-    # Rd = I, Omega_d = 0, the final window's first sample.
-    diag = fast.is_diagonal(J) and fast.is_diagonal(Ji)
-    hold = (Rd[0] == 1.0 and Rd[4] == 1.0 and Rd[8] == 1.0 and fast.is_diagonal(Rd)
-            and Wd[0] == 0.0 and Wd[1] == 0.0 and Wd[2] == 0.0)
-    k_win = fast.window_start(w0, h_us, n_steps)
-    st = fast.ACC_START
-    next_t = 0
-    next_d = 0
-    jd = 0
-    n_meas = 0
-    n_rec = n_steps + 1
-    outcome = RUNNING
-    for k in range(n_steps + 1):
-        R = quat.quat_to_mat(q)
-        if hold and abs(q[0]) + abs(q[1]) + abs(q[2]) + abs(q[3]) + abs(w[0]) + abs(w[1]) \
-                + abs(w[2]) < math.inf:
-            ey, ex, nW = fast.hold_errors(R, w)
+    if est:  # fcu.math.estimator.AttitudeEstimator.update on the simple IMU's sample k
+        gyro, acc = imu_lane.sample(q, w, g, k0, k1, k, sg, sa, bg, ba)
+        if k == 0:
+            rate = (gyro[0] - bh[0], gyro[1] - bh[1], gyro[2] - bh[2])
         else:
-            ey, ex, nW = fast.general_errors(R, w, Rd, Wd)
-        st = fast.acc_update(st, k, ey, ex, nW, W11, W12, W22, r, exists, k >= k_win)
-        if keep:
-            hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
-            hist[k, 4], hist[k, 5], hist[k, 6] = w
-        if est:  # fcu.math.estimator.AttitudeEstimator.update on the simple IMU's sample k
-            gyro, acc = imu_lane.sample(q, w, g, k0, k1, k, sg, sa, bg, ba)
-            if k == 0:
-                rate = (gyro[0] - bh[0], gyro[1] - bh[1], gyro[2] - bh[2])
-            else:
-                (ox, oy, oz, spin, _, _, _, ex, ey, ez, anorm, _,
-                 _) = fe.correction(qh, bh, anorm, dt_imu, gyro[0], gyro[1], gyro[2], True, acc,
-                                    EK)
-                qh2, bh, ok = fe.integrate(qh, bh, ox, oy, oz, spin, ex, ey, ez, dt_imu, EK)
-                if ok:
-                    qh = qh2
-                rate = (ox, oy, oz)
-        if k == n_steps:
-            break
-        t = k * h_us
-        if t >= next_t:
-            # sitl.loop.state_lost
-            sR = 0.0
-            for j in range(9):
-                sR += R[j]
-            if not (np.isfinite(sR) and np.isfinite(w[0] + w[1] + w[2])):
-                outcome = NAN
-                n_rec = k + 1
-                break
-            if w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
-                outcome = DIVERGED
-                n_rec = k + 1
-                break
-            next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
-            # sitl.navigation.Navigation.measure (4.2)-(4.5)
-            if est:
-                Rb = quat.quat_to_mat(qh)
-                Ob = rate
-            elif kind == streams.NAV_NONE:
-                Rb = R
-                Ob = w
-            else:
-                phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
-                n_meas += 1
-                Rb = vec.mm(R, so3.rodrigues(phi))
-                Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
-            # fcu.math.controller.AttitudeController.tick
-            Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
-            if robust:
-                M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
-            else:
-                M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
-            if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
-                    and np.isfinite(M[2])):
-                outcome = NAN  # the mixer refuses it: sitl.runner halts the run with NAN
-                n_rec = k + 1
-                break
-            f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-            F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
-        if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
-            dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
-            jd += 1
-            next_d = (t // period_us + 1) * period_us
-        if diag and abs(w[0]) + abs(w[1]) + abs(w[2]) < math.inf:
-            qn, wn, Fn = fast.rk4_attitude_diag(P, q, w, F, F_cmd, dM)
-            if abs(wn[0]) + abs(wn[1]) + abs(wn[2]) < math.inf:  # else: rk4_step's own bits
-                q, w, F = qn, wn, Fn
-                continue
-        q, w, p, v, F = sp.rk4_step(P, q, w, p, v, F, F_cmd, dM)
-    if outcome == RUNNING:  # sitl.loop.end_state_lost
+            (ox, oy, oz, spin, _, _, _, ex, ey, ez, anorm, _,
+             _) = fe.correction(qh, bh, anorm, dt_imu, gyro[0], gyro[1], gyro[2], True, acc,
+                                EK)
+            qh2, bh, ok = fe.integrate(qh, bh, ox, oy, oz, spin, ex, ey, ez, dt_imu, EK)
+            if ok:
+                qh = qh2
+            rate = (ox, oy, oz)
+    if k == n_steps:
+        return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
+                n_rec, outcome)
+    t = k * h_us
+    if t >= next_t:
+        # sitl.loop.state_lost
+        sR = 0.0
+        for j in range(9):
+            sR += R[j]
+        if not (np.isfinite(sR) and np.isfinite(w[0] + w[1] + w[2])):
+            outcome = NAN
+        elif w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
+            outcome = DIVERGED
+        if outcome != RUNNING:
+            return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
+                    k + 1, outcome)
+        next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
+        # sitl.navigation.Navigation.measure (4.2)-(4.5)
+        if est:
+            Rb = quat.quat_to_mat(qh)
+            Ob = rate
+        elif kind == streams.NAV_NONE:
+            Rb = R
+            Ob = w
+        else:
+            phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
+            n_meas += 1
+            Rb = vec.mm(R, so3.rodrigues(phi))
+            Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
+        # fcu.math.controller.AttitudeController.tick
+        kR, kW, c, dR, dE, a = gains
+        Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
+        if robust:
+            M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
+        else:
+            M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
+        if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
+                and np.isfinite(M[2])):
+            # the mixer refuses it: sitl.runner halts the run with NAN
+            return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
+                    k + 1, NAN)
+        f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
+        F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
+    if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
+        dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
+        jd += 1
+        next_d = (t // period_us + 1) * period_us
+    z = (0.0, 0.0, 0.0)  # p, v: attitude only
+    q, w, _, _, F = sp.rk4_step(P, q, w, z, z, F, F_cmd, dM)
+    return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas, n_rec,
+            outcome)
+
+
+@numba.njit(inline="always")
+def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
+    """Lane i's outputs from its state S after the run (sitl.loop.end_state_lost)."""
+    q, w, st, n_rec, outcome = S[0], S[1], S[5], S[14], S[15]
+    if outcome == RUNNING:
         if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])
                 and np.isfinite(q[3]) and np.isfinite(w[0]) and np.isfinite(w[1])
                 and np.isfinite(w[2])):
             outcome = NAN
         elif w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
             outcome = DIVERGED
-    acc = fast.acc_finish(st)
-    for j in range(NO):
-        out_f[i, j] = acc[j]
+    acc = trace.finish(st)
+    for m in range(NO):
+        out_f[i, m] = acc[m]
     out_i[i, 0] = n_rec
     out_i[i, 1] = outcome
+
+
+#: Lanes flown together by one _fly call (their dependency chains overlap in the core; three
+#: or four together measured no faster than two, at twice the compile time).
+WAYS = 2
+
+
+@numba.njit(cache=True)
+def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
+         n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
+    """Lanes i .. i + n - 1 (n = 1 or WAYS = 2) flown together, sample by sample: their
+    dependency chains (RK4 stages, the law) overlap in the core; each lane's arithmetic is
+    its own (the same bits alone or together). ``keep``: lane i's history into hist."""
+    j = i + n - 1
+    La = _lane(i, lf, li, w0, h_us, n_steps)
+    Lb = _lane(j, lf, li, w0, h_us, n_steps)
+    Sa = _start(i, lf, hf, EK, n_steps)
+    Sb = _start(j, lf, hf, EK, n_steps)
+    for k in range(n_steps + 1):
+        on_a = Sa[15] == RUNNING
+        on_b = n > 1 and Sb[15] == RUNNING
+        if not (on_a or on_b):
+            break
+        if on_a:
+            Sa = _sample(k, La, Sa, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+                         h_us, n_steps, period_us, EK, g, hist, keep)
+        if on_b:
+            Sb = _sample(k, Lb, Sb, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
+                         h_us, n_steps, period_us, EK, g, hist, False)
+    _finish(i, Sa, spin2, out_f, out_i)
+    if n > 1:
+        _finish(j, Sb, spin2, out_f, out_i)
 
 
 @numba.njit(cache=True, parallel=True)
 def fly_lanes(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
               n_steps, period_us, w0, EK, g, out_f, out_i):  # pragma: no cover - compiled
-    """Every lane of the batch, lanes spread over the cores (prange)."""
+    """Every lane of the batch, WAYS at a time (_fly), spread over the cores (prange)."""
     hist = np.zeros((1, 7))
-    for i in prange(lf.shape[0]):
-        _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, False)
+    n = lf.shape[0]
+    for m in prange((n + WAYS - 1) // WAYS):
+        _fly(WAYS * m, min(WAYS, n - WAYS * m), lf, li, dtab, P, J, Ji, robust, thrust, fmax,
+             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, g, out_f, out_i, hist,
+             False)
 
 
 @numba.njit(cache=True)
 def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
                n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover
-    """Every lane, one after the other on this thread; ``keep``: lane 0's history (q, Omega
-    of every plant sample) into hist (n_steps + 1, 7) (the single-vehicle loop)."""
-    for i in range(lf.shape[0]):
-        _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep and i == 0)
+    """Every lane, WAYS at a time (_fly) one after the other on this thread; ``keep``: lane
+    0's history (q, Omega of every plant sample) into hist (n_steps + 1, 7), lane 0 flown
+    alone (the single-vehicle loop)."""
+    n = lf.shape[0]
+    m = 0
+    while m < n:
+        c = 1 if keep and m == 0 else min(WAYS, n - m)
+        _fly(m, c, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
+             n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep and m == 0)
+        m += c
 
 
 @numba.njit(cache=True)
@@ -248,14 +299,16 @@ def history_trace(q_hist, w_hist, n, Rd_hist, Wd_hist, W11, W12, W22, r, exists,
     """The trace accumulator of a recorded history (the reference runner's): rows 0..n-1 of
     q (n, 4), Omega (n, 3) and the command Rd (n, 9), Omega_d (n, 3)."""
     st = trace.START
+    k_win = trace.window_start(w0, h_us, n - 1)
     for k in range(n):
         R = quat.quat_to_mat((q_hist[k, 0], q_hist[k, 1], q_hist[k, 2], q_hist[k, 3]))
         Rd = (Rd_hist[k, 0], Rd_hist[k, 1], Rd_hist[k, 2], Rd_hist[k, 3], Rd_hist[k, 4],
               Rd_hist[k, 5], Rd_hist[k, 6], Rd_hist[k, 7], Rd_hist[k, 8])
-        e = trace.sample_errors(R, (w_hist[k, 0], w_hist[k, 1], w_hist[k, 2]), Rd,
-                                (Wd_hist[k, 0], Wd_hist[k, 1], Wd_hist[k, 2]))
-        st = trace.update(st, k, e[0], e[1], e[2], e[3], W11, W12, W22, r, exists, w0, h_us)
-    return st
+        Wd = (Wd_hist[k, 0], Wd_hist[k, 1], Wd_hist[k, 2])
+        y, x, nW = trace.sample_errors(R, (w_hist[k, 0], w_hist[k, 1], w_hist[k, 2]), Rd, Wd,
+                                       trace.is_hold(Rd, Wd))
+        st = trace.update(st, k, y, x, nW, W11, W12, W22, r, exists, k >= k_win)
+    return trace.finish(st)
 
 
 def set_threads(n: int) -> None:
