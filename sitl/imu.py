@@ -29,6 +29,20 @@ walks are not datasheet figures (the parts do not specify them) and are marked a
 Each ``sample`` call returns the HIL_SENSOR fields with ``fields_updated`` bits for what was
 sampled at that time (0-2 accel, 3-5 gyro, 6-8 mag, 9 abs_pressure, 11 pressure_alt,
 12 temperature, 31 reset after ``power_cycle``). Plain floats on the per-sample path; seeded.
+
+One source for the CPython SITL and the compiled kernels (sitl.kernels.compiled): the
+per-sample arithmetic is a set of plain scalar functions on floats and tuples (``power_up``,
+``triad_read``, ``vibration``, ``due``, ``baro_read``; KERNELS lists those numba compiles),
+and every random number is a counter-based draw (sitl.kernels.streams) of the run's key
+``stream_key("imu:<seed>")``: a draw is a pure function of (key, stream, measurement n,
+draw j), so the interpreter and numba produce the same numbers, and a sensor's numbers do not
+depend on which other sensors were sampled (the kernels skip the barometer). Streams (the
+key's second word xor-ed with the stream's salt, ``SALTS``): S_POWER (n = the power-up count,
+0 at construction; draws 0-11 the gyro's scale, cross-axis and bias, 16-27 the
+accelerometer's, 32-43 the magnetometer's, 48-51 the rotor phases), S_GYRO, S_ACCEL, S_MAG,
+S_BARO (n = the sensor's read count since construction, never reset). Gaussian numbers are
+Box-Muller pairs of two uniform draws (``normal_pair``): r = sqrt(-2 ln u1), a = 2 pi u2,
+(r cos a, r sin a), |N| < 6.8 (u1 >= 2^-33).
 """
 
 from __future__ import annotations
@@ -40,6 +54,7 @@ from dataclasses import dataclass
 from fcu.math.quat import quat_to_mat
 from fcu.math.units import DEG, G0
 from fcu.math.vec import Vec3, mtv
+from sitl.kernels import streams
 from sitl.navigation import (
     FIELDS_ACCEL,
     FIELDS_BARO,
@@ -55,6 +70,14 @@ from sitl.plant import ROTORS, PlantState
 FIELDS_RESET = 1 << 31
 
 UT_PER_GAUSS = 100.0  # 1 gauss = 100 uT
+_TWO_PI = 2.0 * math.pi
+
+#: The IMU's streams (module docstring) and their salts (xor-ed into the key's second word).
+S_POWER, S_GYRO, S_ACCEL, S_MAG, S_BARO = 0, 1, 2, 3, 4
+SALTS = (0x3C6EF372, 0xA54FF53A, 0x510E527F, 0x9B05688C, 0x1F83D9AB)
+#: First power-up draw of each triad (S_POWER) and of the rotor phases.
+J_POWER = {S_GYRO: 0, S_ACCEL: 16, S_MAG: 32}
+J_PHASE = 48
 
 
 @dataclass(frozen=True)
@@ -167,54 +190,170 @@ class ImuConfig:
     g: float = G0
 
 
+def normal_pair(base: int, j: int) -> tuple[float, float]:
+    """Two independent N(0, 1) numbers from draws j, j + 1 of a measurement's base word
+    (Box-Muller)."""
+    r = math.sqrt(-2.0 * math.log(streams.unit(base, j)))
+    a = _TWO_PI * streams.unit(base, j + 1)
+    return r * math.cos(a), r * math.sin(a)
+
+
+def power_up(base: int, j0: int, scale_error: float, cross_axis: float, bias_turn_on: float
+             ) -> tuple[tuple[float, float, float, float, float, float, float, float, float],
+                        tuple[float, float, float]]:
+    """A triad's power-up errors from draws j0 ... j0 + 11 of base: M = (I + S)(I + C)
+    (row-major; S diagonal within +-scale_error, C off-diagonal within +-cross_axis) and the
+    turn-on bias b_0 (each axis within +-bias_turn_on, the sensor's unit)."""
+    s0 = 1.0 + scale_error * (2.0 * streams.unit(base, j0) - 1.0)
+    s1 = 1.0 + scale_error * (2.0 * streams.unit(base, j0 + 1) - 1.0)
+    s2 = 1.0 + scale_error * (2.0 * streams.unit(base, j0 + 2) - 1.0)
+    c0 = cross_axis * (2.0 * streams.unit(base, j0 + 3) - 1.0)
+    c1 = cross_axis * (2.0 * streams.unit(base, j0 + 4) - 1.0)
+    c2 = cross_axis * (2.0 * streams.unit(base, j0 + 5) - 1.0)
+    c3 = cross_axis * (2.0 * streams.unit(base, j0 + 6) - 1.0)
+    c4 = cross_axis * (2.0 * streams.unit(base, j0 + 7) - 1.0)
+    c5 = cross_axis * (2.0 * streams.unit(base, j0 + 8) - 1.0)
+    M = (s0, s0 * c0, s0 * c1, s1 * c2, s1, s1 * c3, s2 * c4, s2 * c5, s2)
+    b = (bias_turn_on * (2.0 * streams.unit(base, j0 + 9) - 1.0),
+         bias_turn_on * (2.0 * streams.unit(base, j0 + 10) - 1.0),
+         bias_turn_on * (2.0 * streams.unit(base, j0 + 11) - 1.0))
+    return M, b
+
+
+def triad_read(M: tuple[float, ...], b: Vec3, x0: float, x1: float, x2: float, v0: float,
+               v1: float, v2: float, sig_n: float, sig_rw: float, lo: float, hi: float,
+               lsb: float, base: int) -> tuple[float, float, float, Vec3]:
+    """One output sample of a triad (y = Q(sat(M x + b + n + v)), module docstring) for the
+    true value x and the vibration v (the sensor's unit), from the draws of the
+    measurement's base word: (y0, y1, y2, the bias walked by sig_rw N(0, 1) per axis).
+    sig_n: white-noise sigma; lo, hi: the output range; lsb: 0 for no quantisation."""
+    b0, b1, b2 = b
+    if sig_rw > 0.0:
+        r0, r1 = normal_pair(base, 0)
+        r2, n0 = normal_pair(base, 2)
+        n1, n2 = normal_pair(base, 4)
+        b0 += sig_rw * r0
+        b1 += sig_rw * r1
+        b2 += sig_rw * r2
+    else:
+        n0, n1 = normal_pair(base, 0)
+        n2 = normal_pair(base, 2)[0]
+    y0 = M[0] * x0 + M[1] * x1 + M[2] * x2 + b0 + v0 + sig_n * n0
+    y1 = M[3] * x0 + M[4] * x1 + M[5] * x2 + b1 + v1 + sig_n * n1
+    y2 = M[6] * x0 + M[7] * x1 + M[8] * x2 + b2 + v2 + sig_n * n2
+    y0 = lo if y0 < lo else hi if y0 > hi else y0
+    y1 = lo if y1 < lo else hi if y1 > hi else y1
+    y2 = lo if y2 < lo else hi if y2 > hi else y2
+    if lsb > 0.0:
+        y0 = math.floor(y0 / lsb + 0.5) * lsb
+        y1 = math.floor(y1 / lsb + 0.5) * lsb
+        y2 = math.floor(y2 / lsb + 0.5) * lsb
+    return y0, y1, y2, (b0, b1, b2)
+
+
+def _rotor(Fi: float, ph: float, dt: float, f_hover: float, w_hover: float
+           ) -> tuple[float, float, float, float, float]:
+    """One rotor's imbalance at force Fi (N) over dt (s) from phase ph (rad): (F/F_hover,
+    the new phase, its cos, sin and cos of twice it); all zero with the motor off."""
+    if not Fi > 0.0:
+        return 0.0, ph, 0.0, 0.0, 0.0
+    r = Fi / f_hover
+    p = (ph + w_hover * math.sqrt(r) * dt) % _TWO_PI
+    c = math.cos(p)
+    return r, p, c, math.sin(p), 2.0 * c * c - 1.0
+
+
+def vibration(F: tuple[float, float, float, float], ph: tuple[float, float, float, float],
+              spin: tuple[float, float, float, float], dt: float, f_hover: float,
+              w_hover: float, a_amp: float, blade: float, g_amp: float
+              ) -> tuple[float, float, float, float, float,
+                         tuple[float, float, float, float]]:
+    """Motor vibration (Vibration) for rotor forces F (N), advancing the rotor phases ph (rad)
+    by dt (s) at omega_hover sqrt(F/F_hover) (w_hover rad/s); spin: each rotor's sense (+-1).
+    Returns (accel x, y, z m/s^2, gyro x, y rad/s, the new phases)."""
+    r0, p0, c0, s0, d0 = _rotor(F[0], ph[0], dt, f_hover, w_hover)
+    r1, p1, c1, s1, d1 = _rotor(F[1], ph[1], dt, f_hover, w_hover)
+    r2, p2, c2, s2, d2 = _rotor(F[2], ph[2], dt, f_hover, w_hover)
+    r3, p3, c3, s3, d3 = _rotor(F[3], ph[3], dt, f_hover, w_hover)
+    rc = r0 * c0 + r1 * c1 + r2 * c2 + r3 * c3
+    rs = r0 * spin[0] * s0 + r1 * spin[1] * s1 + r2 * spin[2] * s2 + r3 * spin[3] * s3
+    rd = r0 * d0 + r1 * d1 + r2 * d2 + r3 * d3
+    return (a_amp * rc, a_amp * rs, a_amp * blade * rd, g_amp * rs, g_amp * rc,
+            (p0, p1, p2, p3))
+
+
+def due(t_us: int, next_us: int, period_us: int) -> tuple[bool, int]:
+    """Whether a sensor with the given period (us) samples at t_us (us), and its next sample
+    time: period_us after the last, or t_us when calls came late."""
+    if t_us >= next_us:
+        nxt = next_us + period_us
+        return True, nxt if nxt > t_us else t_us
+    return False, next_us
+
+
+def baro_read(h_m: float, noise_hpa: float, lsb_hpa: float, base: int
+              ) -> tuple[float, float]:
+    """Barometer at altitude h (m AMSL): (pressure hPa with white noise, quantised; the
+    pressure altitude, m: the inverse of sitl.navigation's ISA formula)."""
+    p = isa_pressure_hpa(h_m) + noise_hpa * normal_pair(base, 0)[0]
+    p = math.floor(p / lsb_hpa + 0.5) * lsb_hpa
+    return p, (1.0 - (p / 1013.25) ** (1.0 / 5.25588)) / 2.25577e-5
+
+
+def rotor_phases(base: int) -> tuple[float, float, float, float]:
+    """The rotor phases at power-on (rad, uniform in [0, 2 pi)) from base's S_POWER draws."""
+    return (_TWO_PI * streams.unit(base, J_PHASE), _TWO_PI * streams.unit(base, J_PHASE + 1),
+            _TWO_PI * streams.unit(base, J_PHASE + 2), _TWO_PI * streams.unit(base, J_PHASE + 3))
+
+
+def imu_key(seed: int | random.Random) -> tuple[int, int]:
+    """The IMU's stream key of a run's seed (a random.Random: two words drawn from it)."""
+    if isinstance(seed, random.Random):
+        return seed.getrandbits(32), seed.getrandbits(32)
+    return streams.stream_key(f"imu:{seed}")
+
+
 class Triad:
-    """One 3-axis sensor with its power-up draws (M, b_0) and its running bias walk."""
+    """One 3-axis sensor (stream sid) with its power-up draws (M, b_0) and its running bias
+    walk; ``n`` counts its reads (its stream's measurement index)."""
 
-    __slots__ = ("model", "_rng", "M", "b", "_sig_n", "_sig_rw", "_lo", "_hi", "_lsb",
-                 "period_us")
+    __slots__ = ("model", "sid", "_k0", "_k1", "M", "b", "n", "_sig_n", "_sig_rw", "_lo",
+                 "_hi", "_lsb", "period_us")
 
-    def __init__(self, model: AxisModel, rng: random.Random) -> None:
+    def __init__(self, model: AxisModel, key: tuple[int, int], sid: int) -> None:
         self.model = model
-        self._rng = rng
+        self.sid = sid
+        self._k0, self._k1 = key[0], key[1] ^ SALTS[sid]
+        self.n = 0
         self.period_us = round(1e6 / model.rate_hz)
-        self._sig_n = model.noise_density * math.sqrt(model.bandwidth_hz)
-        self._sig_rw = model.bias_random_walk * math.sqrt(self.period_us * 1e-6)
-        fs = model.full_scale
+        self._sig_n, self._sig_rw, self._lo, self._hi = triad_constants(model, self.period_us)
         self._lsb = model.lsb
-        # Two's complement ADC: -FS .. +FS - 1 LSB; no saturation when full_scale is 0.
-        self._lo = -fs if fs > 0.0 else -math.inf
-        self._hi = fs - model.lsb if fs > 0.0 else math.inf
-        self.power_up()
+        self.power_up(streams.base_word(key[0], key[1] ^ SALTS[S_POWER], 0))
 
-    def power_up(self) -> None:
-        """Draw the turn-on bias, scale factors and cross-axis terms."""
-        m, u = self.model, self._rng.uniform
-        s = [1.0 + u(-m.scale_error, m.scale_error) for _ in range(3)]
-        c = [u(-m.cross_axis, m.cross_axis) for _ in range(6)]
-        # (I + S)(I + C), row-major; C has zeros on the diagonal.
-        C = (1.0, c[0], c[1], c[2], 1.0, c[3], c[4], c[5], 1.0)
-        self.M = tuple(s[i // 3] * C[i] for i in range(9))
-        self.b = [u(-m.bias_turn_on, m.bias_turn_on) for _ in range(3)]
+    def power_up(self, base: int) -> None:
+        """Draw the turn-on bias, scale factors and cross-axis terms (S_POWER base word)."""
+        m = self.model
+        self.M, self.b = power_up(base, J_POWER[self.sid], m.scale_error, m.cross_axis,
+                                  m.bias_turn_on)
 
     def read(self, x: Vec3, vib: Vec3) -> Vec3:
         """One output sample for the true value x and the vibration vib (both in u)."""
-        M, b, gs = self.M, self.b, self._rng.gauss
-        sn, srw = self._sig_n, self._sig_rw
-        if srw > 0.0:
-            b[0] += srw * gs(0.0, 1.0)
-            b[1] += srw * gs(0.0, 1.0)
-            b[2] += srw * gs(0.0, 1.0)
-        x0, x1, x2 = x
-        y0 = M[0] * x0 + M[1] * x1 + M[2] * x2 + b[0] + vib[0] + sn * gs(0.0, 1.0)
-        y1 = M[3] * x0 + M[4] * x1 + M[5] * x2 + b[1] + vib[1] + sn * gs(0.0, 1.0)
-        y2 = M[6] * x0 + M[7] * x1 + M[8] * x2 + b[2] + vib[2] + sn * gs(0.0, 1.0)
-        lo, hi, q = self._lo, self._hi, self._lsb
-        y0 = lo if y0 < lo else hi if y0 > hi else y0
-        y1 = lo if y1 < lo else hi if y1 > hi else y1
-        y2 = lo if y2 < lo else hi if y2 > hi else y2
-        if q > 0.0:
-            return (round(y0 / q) * q, round(y1 / q) * q, round(y2 / q) * q)
+        base = streams.base_word(self._k0, self._k1, self.n)
+        self.n += 1
+        y0, y1, y2, self.b = triad_read(self.M, self.b, x[0], x[1], x[2], vib[0], vib[1],
+                                        vib[2], self._sig_n, self._sig_rw, self._lo, self._hi,
+                                        self._lsb, base)
         return (y0, y1, y2)
+
+
+def triad_constants(model: AxisModel, period_us: int) -> tuple[float, float, float, float]:
+    """(white-noise sigma N sqrt(B), random-walk step K sqrt(period), output range lo, hi)
+    of a triad sampled every period_us (us). Two's complement ADC: -FS .. +FS - 1 LSB; no
+    saturation when full_scale is 0."""
+    fs = model.full_scale
+    return (model.noise_density * math.sqrt(model.bandwidth_hz),
+            model.bias_random_walk * math.sqrt(period_us * 1e-6),
+            -fs if fs > 0.0 else -math.inf, fs - model.lsb if fs > 0.0 else math.inf)
 
 
 class Imu:
@@ -227,19 +366,23 @@ class Imu:
 
     def __init__(self, config: ImuConfig = ImuConfig(), seed: int | random.Random = 0) -> None:
         self.config = config
-        self._rng = seed if isinstance(seed, random.Random) else random.Random(f"imu:{seed}")
-        self.gyro = Triad(config.gyro, self._rng)
-        self.accel = Triad(config.accel, self._rng)
-        self.mag = Triad(config.mag, self._rng)
+        self.key = key = imu_key(seed)
+        self._n_power = 0
+        self.gyro = Triad(config.gyro, key, S_GYRO)
+        self.accel = Triad(config.accel, key, S_ACCEL)
+        self.mag = Triad(config.mag, key, S_MAG)
+        self._k_baro = key[1] ^ SALTS[S_BARO]
+        self._n_baro = 0
         self.baro_period_us = round(1e6 / config.baro.rate_hz)
         self.mag_ned = config.field.ned_gauss()
         hi = config.hard_iron_ut
         self._hard_iron = (hi[0] / UT_PER_GAUSS, hi[1] / UT_PER_GAUSS, hi[2] / UT_PER_GAUSS)
         v = config.vibration
-        self._phase = [self._rng.uniform(0.0, 2.0 * math.pi) for _ in ROTORS]
-        self._spin = tuple(s for (_, _, s) in ROTORS)
-        self._f_hover = v.hover_force_n
-        self._next = {"gyro": 0, "accel": 0, "mag": 0, "baro": 0}
+        self._phase = rotor_phases(streams.base_word(key[0], key[1] ^ SALTS[S_POWER], 0))
+        self._spin = tuple(float(s) for (_, _, s) in ROTORS)
+        self._vib = (v.hover_force_n, v.hover_rotor_rps, v.accel_mps2, v.blade_pass,
+                     v.gyro_rps)
+        self._next = [0, 0, 0, 0]  # gyro, accel, mag, baro
         self._last_t: int | None = None
         self._reset_pending = False
         self._last = ImuSample(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -247,41 +390,27 @@ class Imu:
                                isa_temperature_c(config.home_alt_m), 0)
 
     def power_cycle(self, t_us: int) -> None:
-        """Re-draw the power-up errors, restart every sensor at t_us and flag the next sample
-        with the reset bit (31)."""
+        """Re-draw the power-up errors (the next S_POWER measurement), restart every sensor at
+        t_us and flag the next sample with the reset bit (31)."""
+        self._n_power += 1
+        k0, k1 = self.key
+        base = streams.base_word(k0, k1 ^ SALTS[S_POWER], self._n_power)
         for tr in (self.gyro, self.accel, self.mag):
-            tr.power_up()
-        self._next = dict.fromkeys(self._next, t_us)
+            tr.power_up(base)
+        self._next = [t_us] * 4
         self._reset_pending = True
-
-    def _vibration(self, F: tuple[float, ...], dt: float) -> tuple[Vec3, Vec3]:
-        """(accel m/s^2, gyro rad/s) vibration for rotor forces F, advancing the rotor phases
-        by dt seconds."""
-        v = self.config.vibration
-        fh = self._f_hover
-        ax = ay = az = gx = gy = 0.0
-        ph, spin = self._phase, self._spin
-        for i, Fi in enumerate(F):
-            if Fi <= 0.0:
-                continue
-            r = Fi / fh
-            p = ph[i] + v.hover_rotor_rps * math.sqrt(r) * dt
-            ph[i] = p % (2.0 * math.pi)
-            c, s = math.cos(p), spin[i] * math.sin(p)
-            ax += v.accel_mps2 * r * c
-            ay += v.accel_mps2 * r * s
-            az += v.accel_mps2 * v.blade_pass * r * math.cos(2.0 * p)
-            gx += v.gyro_rps * r * s
-            gy += v.gyro_rps * r * c
-        return (ax, ay, az), (gx, gy, 0.0)
 
     def sample(self, t_us: int, s: PlantState, accel_ned: Vec3) -> ImuSample | None:
         """The HIL_SENSOR fields at t_us for the true state s and the true inertial
         acceleration accel_ned (m/s^2, NED; zeros on a stand / attitude-only plant)."""
         nxt, cfg = self._next, self.config
-        dt = 0.0 if self._last_t is None else (t_us - self._last_t) * 1e-6
+        lt = self._last_t
         self._last_t = t_us
-        avib, gvib = self._vibration(s.F, dt) if dt > 0.0 else ((0.0,) * 3, (0.0,) * 3)
+        if lt is not None and t_us > lt:
+            ax, ay, az, gx, gy, self._phase = vibration(s.F, self._phase, self._spin,
+                                                        (t_us - lt) * 1e-6, *self._vib)
+        else:
+            ax = ay = az = gx = gy = 0.0
         last = self._last
         bits = 0
         R = None
@@ -289,31 +418,30 @@ class Imu:
         gyr = (last.xgyro, last.ygyro, last.zgyro)
         mag = (last.xmag, last.ymag, last.zmag)
         p_hpa, alt, temp = last.abs_pressure, last.pressure_alt, last.temperature
-        if t_us >= nxt["gyro"]:
-            nxt["gyro"] = max(nxt["gyro"] + self.gyro.period_us, t_us)
-            gyr = self.gyro.read(s.Omega, gvib)
+        if t_us >= nxt[0]:
+            nxt[0] = due(t_us, nxt[0], self.gyro.period_us)[1]
+            gyr = self.gyro.read(s.Omega, (gx, gy, 0.0))
             bits |= FIELDS_GYRO
-        if t_us >= nxt["accel"]:
-            nxt["accel"] = max(nxt["accel"] + self.accel.period_us, t_us)
+        if t_us >= nxt[1]:
+            nxt[1] = due(t_us, nxt[1], self.accel.period_us)[1]
             R = quat_to_mat(s.q)
             f = mtv(R, (accel_ned[0], accel_ned[1], accel_ned[2] - cfg.g))  # specific force
-            acc = self.accel.read(f, avib)
+            acc = self.accel.read(f, (ax, ay, az))
             bits |= FIELDS_ACCEL
-        if t_us >= nxt["mag"]:
-            nxt["mag"] = max(nxt["mag"] + self.mag.period_us, t_us)
+        if t_us >= nxt[2]:
+            nxt[2] = due(t_us, nxt[2], self.mag.period_us)[1]
             R = R or quat_to_mat(s.q)
             m = mtv(R, self.mag_ned)
             hi = self._hard_iron
             mag = self.mag.read((m[0] + hi[0], m[1] + hi[1], m[2] + hi[2]), (0.0, 0.0, 0.0))
             bits |= FIELDS_MAG
-        if t_us >= nxt["baro"]:
-            nxt["baro"] = max(nxt["baro"] + self.baro_period_us, t_us)
+        if t_us >= nxt[3]:
+            nxt[3] = due(t_us, nxt[3], self.baro_period_us)[1]
             b = cfg.baro
             h = cfg.home_alt_m - s.p[2]
-            p_hpa = isa_pressure_hpa(h) + self._rng.gauss(0.0, b.noise_hpa)
-            p_hpa = round(p_hpa / b.lsb_hpa) * b.lsb_hpa
-            # pressure altitude: the inverse of the ISA formula of sitl.navigation
-            alt = (1.0 - (p_hpa / 1013.25) ** (1.0 / 5.25588)) / 2.25577e-5
+            base = streams.base_word(self.key[0], self._k_baro, self._n_baro)
+            self._n_baro += 1
+            p_hpa, alt = baro_read(h, b.noise_hpa, b.lsb_hpa, base)
             temp = isa_temperature_c(h)
             bits |= FIELDS_BARO
         if not bits:
@@ -325,3 +453,7 @@ class Imu:
                         mag[2], p_hpa, 0.0, alt, temp, bits)
         self._last = out
         return out
+
+
+#: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
+KERNELS = (normal_pair, power_up, triad_read, _rotor, vibration, due, rotor_phases)

@@ -124,7 +124,7 @@ class AttitudeEstimator:
 
     __slots__ = ("cfg", "counters", "_q", "_b", "_rate", "_t", "aligned", "_anorm",
                  "_dis_t", "accel_disagree", "_deg_until", "_frozen_n", "_last_gyro",
-                 "_al_t0", "_al_n", "_al_g", "_al_a", "_al_m", "_al_mn", "_k")
+                 "_al", "_k", "_km")
 
     def __init__(self, config: EstimatorConfig = EstimatorConfig()) -> None:
         self.cfg = config
@@ -140,6 +140,7 @@ class AttitudeEstimator:
             c.dt_max, math.sin(c.disagree), c.disagree_s, int(c.degraded_hold_s * 1e6),
             c.frozen_n,
         )
+        self._km = policy_constants(c)
         self._clear()
 
     def _clear(self) -> None:
@@ -154,15 +155,7 @@ class AttitudeEstimator:
         self._deg_until = -1
         self._frozen_n = 0
         self._last_gyro: Vec3 = (math.nan, math.nan, math.nan)  # equal to nothing
-        self._align_restart(None)
-
-    def _align_restart(self, t_us: int | None) -> None:
-        self._al_t0 = t_us
-        self._al_n = 0
-        self._al_g = [0.0, 0.0, 0.0]
-        self._al_a = [0.0, 0.0, 0.0]
-        self._al_m = [0.0, 0.0, 0.0]
-        self._al_mn = 0
+        self._al = ALIGN_START
 
     def reset(self) -> None:
         """Forget the estimate and realign (HIL_SENSOR reset bit, sensor re-initialisation)."""
@@ -218,21 +211,15 @@ class AttitudeEstimator:
         (kP, kI, ka, km, g, g_lo, g_hi, band_inv, tau, rate_inv, bias_rate, bias_max,
          berr2, clip, grange, arange, dt_max, sin_dis, dis_s, hold_us, frozen_n) = self._k
         gx, gy, gz = gyro
-        # NaN fails every comparison, so "not (|x| <= range)" catches NaN, Inf and out of range.
-        if not (-grange <= gx <= grange and -grange <= gy <= grange and -grange <= gz <= grange):
+        if not in_range(gx, gy, gz, grange):
             cnt.rejected_gyro += 1
             return False
-        if accel is not None:
-            ax, ay, az = accel
-            if not (-arange <= ax <= arange and -arange <= ay <= arange
-                    and -arange <= az <= arange):
-                cnt.rejected_accel += 1
-                accel = None
-        if mag is not None:
-            mx, my, mz = mag
-            if not (0.0 < mx * mx + my * my + mz * mz < math.inf):
-                cnt.rejected_mag += 1
-                mag = None
+        if accel is not None and not in_range(accel[0], accel[1], accel[2], arange):
+            cnt.rejected_accel += 1
+            accel = None
+        if mag is not None and not mag_valid(mag[0], mag[1], mag[2]):
+            cnt.rejected_mag += 1
+            mag = None
         # Sensor health: clipping and frozen output (degrade, keep integrating).
         if gx >= clip or gx <= -clip or gy >= clip or gy <= -clip or gz >= clip or gz <= -clip:
             cnt.gyro_clipped += 1
@@ -253,12 +240,12 @@ class AttitudeEstimator:
         if dt > dt_max:
             cnt.gaps += 1
             dt = dt_max
-
-        w, x, y, z = self._q
         has_a = accel is not None
-        av = accel if accel is not None else (0.0, 0.0, 0.0)
-        (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa,
-         off) = correction(self._q, self._b, self._anorm, dt, gx, gy, gz, has_a, av, self._k)
+        has_m = mag is not None
+        q, b, rate, anf, wa, off, mag_used, ok = advance(
+            self._q, self._b, self._anorm, dt, gx, gy, gz, has_a,
+            accel if accel is not None else _ZERO, has_m, mag if mag is not None else _ZERO,
+            self._k, self._km)
         if has_a:
             self._anorm = anf
             if wa > 0.0:
@@ -272,11 +259,10 @@ class AttitudeEstimator:
                     self.accel_disagree = False
             else:
                 cnt.accel_gated += 1
-        if mag is not None:
-            ex, ey, ez = self._mag_term(w, x, y, z, dx, dy, dz, mag, ex, ey, ez)
-        q, b, ok = integrate(self._q, self._b, ox, oy, oz, spin, ex, ey, ez, dt, self._k)
+        if has_m and not mag_used:
+            cnt.mag_disagree += 1
         self._b = b
-        self._rate = (ox, oy, oz)
+        self._rate = rate
         if not ok:  # cannot happen with finite, range-checked inputs
             self.reset()
             return False
@@ -284,78 +270,147 @@ class AttitudeEstimator:
         cnt.samples += 1
         return True
 
-    def _mag_term(self, w: float, x: float, y: float, z: float, dx: float, dy: float,
-                  dz: float, mag: Vec3, ex: float, ey: float, ez: float) -> Vec3:
-        """omega_mes plus the heading-only magnetometer term: the heading error of the field
-        in the estimated NED frame, about the estimated down axis d_hat (32c, projected)."""
-        cfg = self.cfg
-        mx, my, mz = mag
-        mn = math.sqrt(mx * mx + my * my + mz * mz)
-        # inclination check: angle of m to the estimated down axis against the expected one
-        if abs(math.asin(max(-1.0, min(1.0, (mx * dx + my * dy + mz * dz) / mn)))
-               - cfg.mag_inclination) > cfg.mag_incl_tol:
-            self.counters.mag_disagree += 1
-            return ex, ey, ez
-        # first two rows of R_hat applied to m: the field in the estimated NED frame
-        n0 = (1.0 - 2.0 * (y * y + z * z)) * mx + 2.0 * (x * y - w * z) * my \
-            + 2.0 * (x * z + w * y) * mz
-        n1 = 2.0 * (x * y + w * z) * mx + (1.0 - 2.0 * (x * x + z * z)) * my \
-            + 2.0 * (y * z - w * x) * mz
-        if n0 * n0 + n1 * n1 < 1e-6 * mn * mn:  # field along the vertical: no heading
-            return ex, ey, ez
-        e = cfg.mag_declination - math.atan2(n1, n0)  # azimuth of the field in NED
-        e = (e + math.pi) % _TWO_PI - math.pi
-        k = cfg.k_m * e
-        return ex + k * dx, ey + k * dy, ez + k * dz
-
     def _align(self, t_us: int, gyro: Vec3, accel: Vec3 | None, mag: Vec3 | None) -> None:
         """Accumulate a rest period; then set R_hat from the averaged accel (and mag) and b_hat
-        from the averaged gyro."""
-        cfg = self.cfg
+        from the averaged gyro (``align_add``, ``align_finish``)."""
         if accel is None:
             return
-        gx, gy, gz = gyro
-        ax, ay, az = accel
-        an = math.sqrt(ax * ax + ay * ay + az * az)
-        if (gx * gx + gy * gy + gz * gz > cfg.align_rate_max ** 2
-                or not self._k[5] < an < self._k[6]):
-            self._align_restart(t_us)
+        has_m = mag is not None
+        m = mag if mag is not None else _ZERO
+        al, ready = align_add(self._al, t_us, gyro[0], gyro[1], gyro[2], accel[0], accel[1],
+                              accel[2], has_m, m[0], m[1], m[2], self._km)
+        self._al = al
+        if not ready:
             return
-        if self._al_t0 is None:
-            self._align_restart(t_us)
-        sg, sa, sm = self._al_g, self._al_a, self._al_m
-        for i in range(3):
-            sg[i] += gyro[i]
-            sa[i] += accel[i]
-        if mag is not None:
-            for i in range(3):
-                sm[i] += mag[i]
-            self._al_mn += 1
-        self._al_n += 1
-        t_start = self._al_t0 if self._al_t0 is not None else t_us
-        if (t_us - t_start) * 1e-6 < cfg.align_s:
-            return
-        n = self._al_n
-        a = (sa[0] / n, sa[1] / n, sa[2] / n)
-        roll = math.atan2(-a[1], -a[2])
-        pitch = math.atan2(a[0], math.hypot(a[1], a[2]))
-        yaw = 0.0
-        if self._al_mn:
-            m = (sm[0] / self._al_mn, sm[1] / self._al_mn, sm[2] / self._al_mn)
-            cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-            # level the field: m_l = Ry(pitch) Rx(roll) m; its azimuth is declination - yaw
-            my_l = cr * m[1] - sr * m[2]
-            mx_l = cp * m[0] + sp * (sr * m[1] + cr * m[2])
-            mz_l = -sp * m[0] + cp * (sr * m[1] + cr * m[2])
-            dip = math.atan2(mz_l, math.hypot(mx_l, my_l))
-            if abs(dip - cfg.mag_inclination) <= cfg.mag_incl_tol and (mx_l or my_l):
-                yaw = cfg.mag_declination - math.atan2(my_l, mx_l)
-            else:  # a field that disagrees with gravity: heading from the gyro alone
-                self.counters.mag_disagree += 1
-        self._q = euler_to_quat(roll, pitch, yaw)
-        lim = cfg.bias_max
-        self._b = tuple(min(lim, max(-lim, s / n)) for s in sg)  # type: ignore[assignment]
+        self._q, self._b, mag_ok = align_finish(al, self._km)
+        if not mag_ok:  # a field that disagrees with gravity: heading from the gyro alone
+            self.counters.mag_disagree += 1
         self.aligned = True
+
+
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+#: The alignment accumulator before its first sample: (started, t0 us, n, sum of gyro (3),
+#: of accel (3), of mag (3), mag samples).
+ALIGN_START = (False, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
+
+
+def policy_constants(c: EstimatorConfig) -> tuple[float, ...]:
+    """The constants of the magnetometer term and the alignment (AttitudeEstimator._km):
+    k_m, declination, inclination, its tolerance (rad), align_s (s), align_rate_max^2,
+    the |a| gate (m/s^2, low and high), bias_max (rad/s)."""
+    return (c.k_m, c.mag_declination, c.mag_inclination, c.mag_incl_tol, c.align_s,
+            c.align_rate_max ** 2, (1.0 - c.accel_band) * c.g, (1.0 + c.accel_band) * c.g,
+            c.bias_max)
+
+
+def in_range(x: float, y: float, z: float, lim: float) -> bool:
+    """Each component within +-lim. NaN fails every comparison, so this also rejects NaN
+    and Inf."""
+    return -lim <= x <= lim and -lim <= y <= lim and -lim <= z <= lim
+
+
+def mag_valid(x: float, y: float, z: float) -> bool:
+    """A usable magnetometer sample: finite and not zero."""
+    return 0.0 < x * x + y * y + z * z < math.inf
+
+
+def align_add(al: tuple, t_us: int, gx: float, gy: float, gz: float, ax: float, ay: float,
+              az: float, has_m: bool, mx: float, my: float, mz: float,
+              km: tuple[float, ...]) -> tuple[tuple, bool]:
+    """One sample with an accel of the alignment's rest period (ALIGN_START's accumulator):
+    restart when moving (|gyro| above align_rate_max, |a| outside the gate), else add;
+    (the accumulator, True when align_s has passed since the period began)."""
+    an = math.sqrt(ax * ax + ay * ay + az * az)
+    if gx * gx + gy * gy + gz * gz > km[5] or not km[6] < an < km[7]:
+        return (True, t_us, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0), False
+    started, t0, n, sgx, sgy, sgz, sax, say, saz, smx, smy, smz, mn = al
+    if not started:
+        t0, n, sgx, sgy, sgz, sax, say, saz, smx, smy, smz, mn = (
+            t_us, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
+    sgx += gx
+    sgy += gy
+    sgz += gz
+    sax += ax
+    say += ay
+    saz += az
+    if has_m:
+        smx += mx
+        smy += my
+        smz += mz
+        mn += 1
+    out = (True, t0, n + 1, sgx, sgy, sgz, sax, say, saz, smx, smy, smz, mn)
+    return out, (t_us - t0) * 1e-6 >= km[4]
+
+
+def align_finish(al: tuple, km: tuple[float, ...]) -> tuple[Quat, Vec3, bool]:
+    """The alignment of an accumulated rest period: R_hat from the averaged accel (roll,
+    pitch) and mag (yaw; 0 without a mag or when its dip disagrees with the inclination),
+    b_hat the averaged gyro clamped to +-bias_max; (q, b_hat, mag agreed or absent)."""
+    _, _, n, sgx, sgy, sgz, sax, say, saz, smx, smy, smz, mn = al
+    a0, a1, a2 = sax / n, say / n, saz / n
+    roll = math.atan2(-a1, -a2)
+    pitch = math.atan2(a0, math.hypot(a1, a2))
+    yaw = 0.0
+    mag_ok = True
+    if mn:
+        m0, m1, m2 = smx / mn, smy / mn, smz / mn
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        # level the field: m_l = Ry(pitch) Rx(roll) m; its azimuth is declination - yaw
+        my_l = cr * m1 - sr * m2
+        mx_l = cp * m0 + sp * (sr * m1 + cr * m2)
+        mz_l = -sp * m0 + cp * (sr * m1 + cr * m2)
+        dip = math.atan2(mz_l, math.hypot(mx_l, my_l))
+        if abs(dip - km[2]) <= km[3] and (mx_l != 0.0 or my_l != 0.0):
+            yaw = km[1] - math.atan2(my_l, mx_l)
+        else:
+            mag_ok = False
+    lim = km[8]
+    b = (min(lim, max(-lim, sgx / n)), min(lim, max(-lim, sgy / n)),
+         min(lim, max(-lim, sgz / n)))
+    return euler_to_quat(roll, pitch, yaw), b, mag_ok
+
+
+def mag_term(w: float, x: float, y: float, z: float, dx: float, dy: float, dz: float,
+             mx: float, my: float, mz: float, ex: float, ey: float, ez: float,
+             km: tuple[float, ...]) -> tuple[float, float, float, bool]:
+    """omega_mes plus the heading-only magnetometer term: the heading error of the field
+    in the estimated NED frame (estimate q = (w, x, y, z)), about the estimated down axis
+    d_hat (32c, projected); (omega_mes, False when the field's inclination is off by more
+    than the tolerance: not fused)."""
+    mn = math.sqrt(mx * mx + my * my + mz * mz)
+    # inclination check: angle of m to the estimated down axis against the expected one
+    if abs(math.asin(max(-1.0, min(1.0, (mx * dx + my * dy + mz * dz) / mn)))
+           - km[2]) > km[3]:
+        return ex, ey, ez, False
+    # first two rows of R_hat applied to m: the field in the estimated NED frame
+    n0 = (1.0 - 2.0 * (y * y + z * z)) * mx + 2.0 * (x * y - w * z) * my \
+        + 2.0 * (x * z + w * y) * mz
+    n1 = 2.0 * (x * y + w * z) * mx + (1.0 - 2.0 * (x * x + z * z)) * my \
+        + 2.0 * (y * z - w * x) * mz
+    if n0 * n0 + n1 * n1 < 1e-6 * mn * mn:  # field along the vertical: no heading
+        return ex, ey, ez, True
+    e = km[1] - math.atan2(n1, n0)  # azimuth of the field in NED
+    e = (e + math.pi) % _TWO_PI - math.pi
+    k = km[0] * e
+    return ex + k * dx, ey + k * dy, ez + k * dz, True
+
+
+def advance(q: Quat, b: Vec3, anorm: float, dt: float, gx: float, gy: float, gz: float,
+            has_a: bool, accel: Vec3, has_m: bool, mag: Vec3, k: tuple[float, ...],
+            km: tuple[float, ...]
+            ) -> tuple[Quat, Vec3, Vec3, float, float, bool, bool, bool]:
+    """One aligned update of a range-checked sample over dt (s): ``correction`` (accel),
+    ``mag_term`` (when has_m) and ``integrate``. Returns (q, b_hat, omega_y - b_hat, the new
+    low-passed |a|, the accel weight, the accel disagreement test, the mag fused or absent,
+    ok: False when the quaternion left its bounds: the caller resets)."""
+    (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa,
+     off) = correction(q, b, anorm, dt, gx, gy, gz, has_a, accel, k)
+    mag_used = True
+    if has_m:
+        ex, ey, ez, mag_used = mag_term(q[0], q[1], q[2], q[3], dx, dy, dz, mag[0], mag[1],
+                                        mag[2], ex, ey, ez, km)
+    q2, b2, ok = integrate(q, b, ox, oy, oz, spin, ex, ey, ez, dt, k)
+    return q2, b2, (ox, oy, oz), anf, wa, off, mag_used, ok
 
 
 def correction(q: Quat, b: Vec3, anorm: float, dt: float, gx: float, gy: float, gz: float,
@@ -439,10 +494,6 @@ def integrate(q: Quat, b: Vec3, ox: float, oy: float, oz: float, spin: float, ex
     return (nw * n, nx * n, ny * n, nz * n), (bx, by, bz), True
 
 
-#: The functions the SITL's kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (correction, integrate)
-
-
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
     """Quaternion (w >= 0) of R = exp(yaw e3) exp(pitch e2) exp(roll e1) (ZYX), angles in rad."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
@@ -451,3 +502,8 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
     q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
          cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+#: The functions the SITL's kernels compile (sitl.kernels.compiled registers each with numba).
+KERNELS = (correction, integrate, in_range, mag_valid, align_add, align_finish, mag_term,
+           advance, euler_to_quat)

@@ -4,7 +4,6 @@ vibration, rates and HIL_SENSOR bits, honest specific force)."""
 from __future__ import annotations
 
 import math
-import random
 import statistics
 from dataclasses import replace
 
@@ -20,6 +19,8 @@ from sitl.imu import (
     ICM42688_ACCEL,
     ICM42688_GYRO,
     RM3100_MAG,
+    S_ACCEL,
+    S_GYRO,
     AxisModel,
     BaroModel,
     EarthField,
@@ -27,6 +28,7 @@ from sitl.imu import (
     ImuConfig,
     Triad,
     Vibration,
+    imu_key,
 )
 from sitl.navigation import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
 from sitl.plant import PlantState
@@ -82,9 +84,8 @@ def test_white_noise_matches_the_density() -> None:
 
 
 def test_turn_on_errors_within_tolerance_and_seeded() -> None:
-    rng = random.Random(5)
-    for _ in range(50):
-        tr = Triad(ICM42688_ACCEL, rng)
+    for seed in range(50):
+        tr = Triad(ICM42688_ACCEL, imu_key(seed), S_ACCEL)
         assert all(abs(b) <= 0.020 * G0 for b in tr.b)
         for i in range(3):
             assert abs(tr.M[4 * i] - 1.0) <= 0.005 + 1e-12
@@ -98,10 +99,9 @@ def test_turn_on_errors_within_tolerance_and_seeded() -> None:
 def test_bias_random_walk_grows_as_sqrt_time() -> None:
     """b_rw after n samples has std K sqrt(n dt) (the random-walk definition)."""
     m = replace(ideal(ICM42688_GYRO), bias_random_walk=1e-3, lsb=0.0)
-    rng = random.Random(1)
     finals = []
-    for _ in range(150):
-        tr = Triad(m, rng)
+    for seed in range(150):
+        tr = Triad(m, imu_key(seed), S_GYRO)
         for _ in range(400):
             y = tr.read((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         finals.append(y[0])
