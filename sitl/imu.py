@@ -51,6 +51,8 @@ import math
 import random
 from dataclasses import dataclass
 
+import numpy as np
+
 from fcu.math.quat import quat_to_mat
 from fcu.math.units import DEG, G0
 from fcu.math.vec import Vec3, mtv
@@ -190,12 +192,28 @@ class ImuConfig:
     g: float = G0
 
 
-def normal_pair(base: int, j: int) -> tuple[float, float]:
-    """Two independent N(0, 1) numbers from draws j, j + 1 of a measurement's base word
-    (Box-Muller)."""
-    r = math.sqrt(-2.0 * math.log(streams.unit(base, j)))
-    a = _TWO_PI * streams.unit(base, j + 1)
+def box_muller(u1: float, u2: float) -> tuple[float, float]:
+    """Two independent N(0, 1) numbers from two uniform numbers in (0, 1)."""
+    r = math.sqrt(-2.0 * math.log(u1))
+    a = _TWO_PI * u2
     return r * math.cos(a), r * math.sin(a)
+
+
+def normal_pair(base: int, j: int) -> tuple[float, float]:
+    """Two independent N(0, 1) numbers from draws j, j + 1 of a measurement's base word."""
+    return box_muller(streams.unit(base, j), streams.unit(base, j + 1))
+
+
+def read_normals(base: int, walk: bool) -> tuple[float, float, float, float, float, float]:
+    """The N(0, 1) numbers of one triad read (``triad_read``'s z): with a bias walk, draws
+    0-5 (the walk's three, then the white noise's three), else draws 0-3 (the noise's three
+    first, the fourth unused and the walk's zero)."""
+    a0, a1 = normal_pair(base, 0)
+    b0, b1 = normal_pair(base, 2)
+    if walk:
+        c0, c1 = normal_pair(base, 4)
+        return a0, a1, b0, b1, c0, c1
+    return a0, a1, b0, 0.0, 0.0, 0.0
 
 
 def power_up(base: int, j0: int, scale_error: float, cross_axis: float, bias_turn_on: float
@@ -222,22 +240,20 @@ def power_up(base: int, j0: int, scale_error: float, cross_axis: float, bias_tur
 
 def triad_read(M: tuple[float, ...], b: Vec3, x0: float, x1: float, x2: float, v0: float,
                v1: float, v2: float, sig_n: float, sig_rw: float, lo: float, hi: float,
-               lsb: float, base: int) -> tuple[float, float, float, Vec3]:
+               lsb: float, z: tuple[float, float, float, float, float, float]
+               ) -> tuple[float, float, float, Vec3]:
     """One output sample of a triad (y = Q(sat(M x + b + n + v)), module docstring) for the
-    true value x and the vibration v (the sensor's unit), from the draws of the
-    measurement's base word: (y0, y1, y2, the bias walked by sig_rw N(0, 1) per axis).
+    true value x and the vibration v (the sensor's unit), with the measurement's normal
+    numbers z (``read_normals``): (y0, y1, y2, the bias walked by sig_rw N(0, 1) per axis).
     sig_n: white-noise sigma; lo, hi: the output range; lsb: 0 for no quantisation."""
     b0, b1, b2 = b
     if sig_rw > 0.0:
-        r0, r1 = normal_pair(base, 0)
-        r2, n0 = normal_pair(base, 2)
-        n1, n2 = normal_pair(base, 4)
-        b0 += sig_rw * r0
-        b1 += sig_rw * r1
-        b2 += sig_rw * r2
+        b0 += sig_rw * z[0]
+        b1 += sig_rw * z[1]
+        b2 += sig_rw * z[2]
+        n0, n1, n2 = z[3], z[4], z[5]
     else:
-        n0, n1 = normal_pair(base, 0)
-        n2 = normal_pair(base, 2)[0]
+        n0, n1, n2 = z[0], z[1], z[2]
     y0 = M[0] * x0 + M[1] * x1 + M[2] * x2 + b0 + v0 + sig_n * n0
     y1 = M[3] * x0 + M[4] * x1 + M[5] * x2 + b1 + v1 + sig_n * n1
     y2 = M[6] * x0 + M[7] * x1 + M[8] * x2 + b2 + v2 + sig_n * n2
@@ -291,11 +307,11 @@ def due(t_us: int, next_us: int, period_us: int) -> tuple[bool, int]:
     return False, next_us
 
 
-def baro_read(h_m: float, noise_hpa: float, lsb_hpa: float, base: int
-              ) -> tuple[float, float]:
-    """Barometer at altitude h (m AMSL): (pressure hPa with white noise, quantised; the
-    pressure altitude, m: the inverse of sitl.navigation's ISA formula)."""
-    p = isa_pressure_hpa(h_m) + noise_hpa * normal_pair(base, 0)[0]
+def baro_read(h_m: float, noise_hpa: float, lsb_hpa: float, z: float) -> tuple[float, float]:
+    """Barometer at altitude h (m AMSL) with the measurement's N(0, 1) number z: (pressure hPa
+    with white noise, quantised; the pressure altitude, m: the inverse of sitl.navigation's
+    ISA formula)."""
+    p = isa_pressure_hpa(h_m) + noise_hpa * z
     p = math.floor(p / lsb_hpa + 0.5) * lsb_hpa
     return p, (1.0 - (p / 1013.25) ** (1.0 / 5.25588)) / 2.25577e-5
 
@@ -313,12 +329,32 @@ def imu_key(seed: int | random.Random) -> tuple[int, int]:
     return streams.stream_key(f"imu:{seed}")
 
 
+#: Reads whose normal numbers a Triad draws at once (numpy, the same stream functions).
+BLOCK = 256
+
+
+def block_normals(k0: int, k1: int, n0: int, count: int, walk: bool) -> list[tuple[float, ...]]:
+    """``read_normals`` of measurements n0 ... n0 + count - 1 of the stream (k0, k1), the
+    integer hashing vectorised: streams.base_word and streams.unit on a numpy uint64 array
+    (their operators are numpy's then, the same integers), Box-Muller per pair in CPython's
+    math (numpy's own log/sin/cos may use other approximations)."""
+    bases = streams.base_word(k0, k1, np.arange(n0, n0 + count, dtype=np.uint64))
+    u = [streams.unit(bases, j).tolist() for j in range(6 if walk else 4)]
+    a = list(map(box_muller, u[0], u[1]))
+    b = list(map(box_muller, u[2], u[3]))
+    if walk:
+        c = list(map(box_muller, u[4], u[5]))
+        return [(*x, *y, *w) for x, y, w in zip(a, b, c, strict=True)]
+    return [(x[0], x[1], y[0], 0.0, 0.0, 0.0) for x, y in zip(a, b, strict=True)]
+
+
 class Triad:
     """One 3-axis sensor (stream sid) with its power-up draws (M, b_0) and its running bias
-    walk; ``n`` counts its reads (its stream's measurement index)."""
+    walk; ``n`` counts its reads (its stream's measurement index), their normal numbers
+    drawn BLOCK at a time (``block_normals``)."""
 
     __slots__ = ("model", "sid", "_k0", "_k1", "M", "b", "n", "_sig_n", "_sig_rw", "_lo",
-                 "_hi", "_lsb", "period_us")
+                 "_hi", "_lsb", "period_us", "_z", "_zi")
 
     def __init__(self, model: AxisModel, key: tuple[int, int], sid: int) -> None:
         self.model = model
@@ -328,6 +364,8 @@ class Triad:
         self.period_us = round(1e6 / model.rate_hz)
         self._sig_n, self._sig_rw, self._lo, self._hi = triad_constants(model, self.period_us)
         self._lsb = model.lsb
+        self._z: list[tuple[float, ...]] = []
+        self._zi = 0
         self.power_up(streams.base_word(key[0], key[1] ^ SALTS[S_POWER], 0))
 
     def power_up(self, base: int) -> None:
@@ -338,11 +376,15 @@ class Triad:
 
     def read(self, x: Vec3, vib: Vec3) -> Vec3:
         """One output sample for the true value x and the vibration vib (both in u)."""
-        base = streams.base_word(self._k0, self._k1, self.n)
+        i = self._zi
+        if i == len(self._z):
+            self._z = block_normals(self._k0, self._k1, self.n, BLOCK, self._sig_rw > 0.0)
+            i = 0
+        self._zi = i + 1
         self.n += 1
         y0, y1, y2, self.b = triad_read(self.M, self.b, x[0], x[1], x[2], vib[0], vib[1],
                                         vib[2], self._sig_n, self._sig_rw, self._lo, self._hi,
-                                        self._lsb, base)
+                                        self._lsb, self._z[i])
         return (y0, y1, y2)
 
 
@@ -441,7 +483,7 @@ class Imu:
             h = cfg.home_alt_m - s.p[2]
             base = streams.base_word(self.key[0], self._k_baro, self._n_baro)
             self._n_baro += 1
-            p_hpa, alt = baro_read(h, b.noise_hpa, b.lsb_hpa, base)
+            p_hpa, alt = baro_read(h, b.noise_hpa, b.lsb_hpa, normal_pair(base, 0)[0])
             temp = isa_temperature_c(h)
             bits |= FIELDS_BARO
         if not bits:
@@ -456,4 +498,5 @@ class Imu:
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (normal_pair, power_up, triad_read, _rotor, vibration, due, rotor_phases)
+KERNELS = (box_muller, normal_pair, read_normals, power_up, triad_read, _rotor, vibration,
+           due, rotor_phases)

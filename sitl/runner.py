@@ -37,6 +37,7 @@ from fcu.math.vec import Mat3, Vec3
 from sitl import estimation, metrics
 from sitl.altitude import AltitudeHold, HoverThrust
 from sitl.imu import FIELDS_RESET
+from sitl.kernels import estimator_lane
 
 # What one run is (RunSpec, RunError, the limits) lives with the loop it feeds, sitl.loop;
 # the rest of the SITL takes it from here.
@@ -162,8 +163,7 @@ class EstimatorSide(InProcessSide):
         super().__init__(spec, world)
         h = spec.plant_step_us
         self.imu = estimation.make_imu(world.cfg, spec.seed)
-        p = math.gcd(self.imu.gyro.period_us, spec.ts_us)
-        self.period_us: int | None = p if p % h == 0 else math.gcd(p, h)
+        self.period_us: int | None = self.period_of(self.imu.gyro.period_us, spec.ts_us, h)
         self.est = estimation.make_estimator(self.imu.config.field)
         self._accel = world.plant.acceleration
         self._t0 = 0  # sensor time of the release, us
@@ -172,6 +172,13 @@ class EstimatorSide(InProcessSide):
         self._stand: dict[str, Any] = {}
         self._ts_us = spec.ts_us
         self._keep_imu = spec.imu
+
+    @staticmethod
+    def period_of(gyro_us: int, ts_us: int, h_us: int) -> int:
+        """The side's period (us): gcd of the gyro period and Ts when it is a whole number of
+        plant steps h, else its gcd with h."""
+        p = math.gcd(gyro_us, ts_us)
+        return p if p % h_us == 0 else math.gcd(p, h_us)
 
     def _sense(self, t_sensor: int, s: PlantState, accel: Vec3) -> bool:
         """Sample the IMU at sensor time t_sensor (us) and feed the estimator; True when it
@@ -233,8 +240,14 @@ class EstimatorSide(InProcessSide):
         return self._F
 
     def extra_arrays(self) -> dict[str, np.ndarray]:
-        """The est_* histories (sitl.estimation.EstimationRecord.arrays)."""
-        return self._rec.arrays()
+        """The est_* histories (sitl.estimation.EstimationRecord.arrays), the attitude error
+        with libm's atan2 (sitl.kernels.estimator_lane.attitude_errors_deg: the compiled
+        kernels' bits)."""
+        rec = self._rec
+        a = rec.arrays()
+        qt = np.array(rec.q_true, dtype=float).reshape(-1, 4)
+        a["est_att_err_deg"] = estimator_lane.attitude_errors_deg(qt, a["est_q"])
+        return a
 
     def info(self) -> dict[str, Any]:
         """Summary keys: the stand and the estimator's state at the end."""

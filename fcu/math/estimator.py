@@ -504,6 +504,49 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
+def initial_state(g: float) -> tuple:
+    """The estimator's state before its first sample (``update_state``): (q, b_hat, rate,
+    t_us of the last accepted sample, whether there is one, aligned, low-passed |a| (m/s^2,
+    starting at g), the alignment accumulator)."""
+    return ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, False, False, g,
+            ALIGN_START)
+
+
+def update_state(st: tuple, t_us: int, gx: float, gy: float, gz: float, has_a: bool,
+                 ax: float, ay: float, az: float, has_m: bool, mx: float, my: float,
+                 mz: float, k: tuple[float, ...], km: tuple[float, ...]) -> tuple[tuple, bool]:
+    """``AttitudeEstimator.update`` on a state tuple (``initial_state``), for the compiled
+    SITL: the same policy (time order, range checks, alignment, the dt clamp, ``advance``,
+    the reset when the quaternion leaves its bounds) without the event counters and the
+    health flags (clipping, frozen gyro, accel disagreement: they change no estimate).
+    Returns (the state, True when the estimate advanced); tests/unit/test_estimator_state.py
+    checks it against the class sample by sample."""
+    q, b, rate, t0, has_t, aligned, anorm, al = st
+    if has_t and t_us <= t0:
+        return st, False
+    if not in_range(gx, gy, gz, k[14]):
+        return st, False
+    if has_a and not in_range(ax, ay, az, k[15]):
+        has_a = False
+    if has_m and not mag_valid(mx, my, mz):
+        has_m = False
+    if not has_t or not aligned:
+        if has_a:
+            al, ready = align_add(al, t_us, gx, gy, gz, ax, ay, az, has_m, mx, my, mz, km)
+            if ready:
+                q, b, _ = align_finish(al, km)
+                aligned = True
+        return (q, b, rate, t_us, True, aligned, anorm, al), False
+    dt = (t_us - t0) * 1e-6
+    if dt > k[16]:
+        dt = k[16]
+    q2, b2, rate2, anf, _, _, _, ok = advance(q, b, anorm, dt, gx, gy, gz, has_a,
+                                              (ax, ay, az), has_m, (mx, my, mz), k, km)
+    if not ok:  # AttitudeEstimator.reset
+        return initial_state(k[4]), False
+    return (q2, b2, rate2, t_us, True, True, anf if has_a else anorm, al), True
+
+
 #: The functions the SITL's kernels compile (sitl.kernels.compiled registers each with numba).
 KERNELS = (correction, integrate, in_range, mag_valid, align_add, align_finish, mag_term,
-           advance, euler_to_quat)
+           advance, euler_to_quat, initial_state, update_state)

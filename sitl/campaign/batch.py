@@ -13,11 +13,12 @@ sample (sitl.kernels.trace) as they integrate. Reference runs are reduced by the
 functions (``row_of_result``), so a row is the same whichever runner produced it.
 
 Scope (``unsupported`` says why a spec is not in it): attitude only, hover thrust, a constant
-attitude command (sitl.references.AttitudeHold), navigation none/random/bias, disturbance
-none/constant/random, no faults, no IMU; and numba installed. The campaign falls back to the
-reference runner for anything else (and says so), ``--nav estimator`` included: estimator
-lanes (``LaneImu``, the estimator on a simple compiled IMU) are the kernels' own mode, for
-benchmarks and studies, not the reference runner's estimator cases.
+attitude command (sitl.references.AttitudeHold), navigation none/random/bias/estimator,
+disturbance none/constant/random, no faults, no IMU recording; and numba installed. The
+campaign falls back to the reference runner for anything else (and says so). ``--nav
+estimator`` lanes are the reference runner's EstimatorSide (sitl.kernels.estimator_lane: the
+stand, sitl.imu's IMU, fcu.math.estimator's update, the law on the estimate); their
+estimation-error columns come from the same per-update errors as the reference run's.
 """
 
 from __future__ import annotations
@@ -29,24 +30,25 @@ from typing import Any
 
 import numpy as np
 
-from fcu.math.estimator import AttitudeEstimator, EstimatorConfig
 from fcu.math.laws import RobustLaw
 from fcu.math.mixer import QuadXMixer
 from fcu.math.vec import inv_sym
+from sitl import estimation
 from sitl.altitude import HoverThrust
 from sitl.campaign import stats as campaign_stats
 from sitl.campaign.stats import TraceStats
 from sitl.disturbance import Disturbance
-from sitl.kernels import streams, trace
+from sitl.kernels import estimator_lane, streams, trace
 from sitl.metrics import Ellipse, Outcome
 from sitl.navigation import Navigation
 from sitl.plant import Plant, PlantConfig, step_constants
 from sitl.references import AttitudeHold
-from sitl.runner import RunError, RunResult, RunSpec, build_law
+from sitl.runner import EstimatorSide, RunError, RunResult, RunSpec, build_law
 
 #: Kept for callers of the numpy runner's signature (statistics are no longer chunked).
 CHUNK = 256
-_NAV = {"none": streams.NAV_NONE, "random": streams.NAV_RANDOM, "bias": streams.NAV_BIAS}
+_NAV = {"none": streams.NAV_NONE, "random": streams.NAV_RANDOM, "bias": streams.NAV_BIAS,
+        estimation.ESTIMATOR: streams.NAV_NONE}  # estimator lanes: lane_i[:, I_EST]
 _KERNEL_DISTURBANCES = ("none", "constant", "random")
 
 
@@ -65,7 +67,7 @@ def unsupported(spec: RunSpec) -> str | None:
     if not spec.attitude_only or spec.altitude_hold:
         return "6 DOF / altitude hold"
     if spec.imu:
-        return "IMU synthesis"
+        return "IMU recording"
     if not isinstance(spec.reference, AttitudeHold):
         return "a time-varying reference"
     if spec.nav not in _NAV:
@@ -77,21 +79,6 @@ def unsupported(spec: RunSpec) -> str | None:
     if kernels() is None:
         return "numba not installed"
     return None
-
-
-@dataclass(frozen=True)
-class LaneImu:
-    """The simple IMU of an estimator lane (sitl.kernels.imu_lane says what it leaves out of
-    sitl.imu): white-noise standard deviations (gyro rad/s, accel m/s^2) and constant biases
-    (body). With it, a lane flies the law on fcu.math.estimator's estimate (its own update
-    functions, compiled) instead of the navigation model; not the reference runner's
-    ``--nav estimator`` (campaigns keep those on the reference runner)."""
-
-    gyro_noise: float = 0.0
-    accel_noise: float = 0.0
-    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    config: EstimatorConfig = EstimatorConfig()
 
 
 def batch_key(spec: RunSpec) -> tuple[Any, ...]:
@@ -109,7 +96,7 @@ def _plant(spec: RunSpec) -> tuple[PlantConfig, Plant]:
     return cfg, Plant(cfg, spec.plant_step_us)
 
 
-def _inputs(specs: Sequence[RunSpec], imu: LaneImu | None = None) -> dict[str, Any]:
+def _inputs(specs: Sequence[RunSpec]) -> dict[str, Any]:
     """The kernels' arguments for specs of one batch_key."""
     K = kernels()
     s0 = specs[0]
@@ -177,29 +164,50 @@ def _inputs(specs: Sequence[RunSpec], imu: LaneImu | None = None) -> dict[str, A
         li[i, K.I_TS] = sp.ts_us
         li[i, K.I_NAV] = _NAV[sp.nav]
         li[i, K.I_K0], li[i, K.I_K1] = nav.key
-        if imu is not None:
-            li[i, K.I_EST] = 1
-            lf[i, K.F_SG], lf[i, K.F_SA] = imu.gyro_noise, imu.accel_noise
-            lf[i, K.F_BG:K.F_BG + 3] = imu.gyro_bias
-            lf[i, K.F_BA:K.F_BA + 3] = imu.accel_bias
+        if estimation.uses_estimator(sp.nav):
+            _estimator_lane(lf, li, i, sp, cfg)
     stats = TraceStats(ellipses, h_us, n_steps + 1, s0.settle_fraction)
     P = step_constants(cfg, plant.h, plant.rotor_torque, plant.J_inv, plant._lag_half,
                        plant._lag_full)
     hf = min(cfg.hover_force, cfg.fmax)
     args = (lf, li, dtab, P, tuple(J), tuple(Ji), s0.law == "robust", float(HoverThrust(cfg).T),
             mixer.fmax, mixer._k_rp, mixer._k_yaw, hf, s0.spin_limit ** 2, h_us, n_steps,
-            period, stats.w0, _estimator_constants(imu), float(cfg.g))
-    return {"args": args, "stats": stats, "n": N, "n_steps": n_steps}
+            period, stats.w0, *_estimator_constants(cfg), float(cfg.g))
+    # est_out: every estimator update after the release (at most one per plant step)
+    n_est = n_steps + 1 if li[:, K.I_EST].any() else 1
+    return {"args": args, "stats": stats, "n": N, "n_steps": n_steps,
+            "est_out": np.zeros((N, n_est, 2))}
 
 
-def _estimator_constants(imu: LaneImu | None) -> tuple[float, ...]:
-    """AttitudeEstimator's hot-path constants (its ``_k``) as floats, for the kernels."""
-    cfg = imu.config if imu is not None else EstimatorConfig()
-    return tuple(float(x) for x in AttitudeEstimator(cfg)._k)
+def _estimator_lane(lf: np.ndarray, li: np.ndarray, i: int, spec: RunSpec,
+                    cfg: PlantConfig) -> None:
+    """Lane i flies spec on the estimator (sitl.runner.EstimatorSide): its IMU's power-up
+    state (the very Imu the reference runner builds), IMU period, stand and stream key."""
+    K = kernels()
+    imu = estimation.make_imu(cfg, spec.seed)
+    st = estimator_lane.imu_state(imu)
+    flat = [*st[0], *st[1], *st[2], *st[3], *st[4], *st[5], *st[6]]
+    lf[i, K.F_IMU:K.F_IMU + len(flat)] = flat
+    li[i, K.I_EST] = 1
+    li[i, K.I_EPER] = EstimatorSide.period_of(imu.gyro.period_us, spec.ts_us,
+                                              spec.plant_step_us)
+    li[i, K.I_STAND] = spec.stand_us
+    li[i, K.I_IK0], li[i, K.I_IK1] = imu.key
 
 
-def _rows(stats: TraceStats, out_f: np.ndarray, out_i: np.ndarray) -> list[dict[str, Any]]:
-    """TraceStats rows from the kernels' accumulators (sitl.kernels.trace.START's order)."""
+def _estimator_constants(cfg: PlantConfig) -> tuple[Any, ...]:
+    """The estimator lanes' batch-wide constants: the estimator's (AttitudeEstimator's
+    ``_k`` as floats and ``_km``) and the IMU's (estimator_lane.imu_constants)."""
+    est = estimation.make_estimator()
+    imf, per = estimator_lane.imu_constants(estimation.make_imu(cfg, 0))
+    return (tuple(float(x) for x in est._k), est._km, imf, per)
+
+
+def _rows(stats: TraceStats, out_f: np.ndarray, out_i: np.ndarray,
+          est_out: np.ndarray | None = None, est_lanes: np.ndarray | None = None
+          ) -> list[dict[str, Any]]:
+    """TraceStats rows from the kernels' accumulators (sitl.kernels.trace.START's order);
+    for the est_lanes (bool per lane) the estimation-error columns of est_out's rows."""
     stats.first_eR, stats.last_eR, stats.last_eW = out_f[:, 0], out_f[:, 1], out_f[:, 2]
     stats.max_eR, stats.max_eW = out_f[:, 3], out_f[:, 4]
     stats.inside = out_f[:, 5].astype(np.int64)
@@ -208,49 +216,78 @@ def _rows(stats: TraceStats, out_f: np.ndarray, out_i: np.ndarray) -> list[dict[
     stats.win_max_eR, stats.win_max_eW, stats.win_max_q = out_f[:, 8], out_f[:, 9], out_f[:, 10]
     code = {1: Outcome.NAN, 2: Outcome.DIVERGED}
     stopped = [code.get(int(c)) for c in out_i[:, 1]]
-    # The estimation-error columns (sitl.campaign.stats, nav 'estimator' runs only): empty.
-    none = dict.fromkeys(getattr(campaign_stats, "ESTIMATION_COLUMNS", ()))
-    return [row | none for row in stats.rows(out_i[:, 0].copy(), stopped)]
+    # The estimation-error columns (sitl.campaign.stats, nav 'estimator' runs only).
+    none = dict.fromkeys(campaign_stats.ESTIMATION_COLUMNS)
+    rows = stats.rows(out_i[:, 0].copy(), stopped)
+    for i, row in enumerate(rows):
+        est = est_lanes is not None and est_out is not None and bool(est_lanes[i])
+        row.update(_estimation_columns(est_out[i, :out_i[i, 2]]) if est else none)
+    return rows
 
 
-def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0,
-              imu: LaneImu | None = None) -> list[dict[str, Any]]:
+def _estimation_columns(err: np.ndarray) -> dict[str, Any]:
+    """sitl.campaign.stats.estimation_columns of a lane's estimation errors (rows:
+    attitude error deg, rate error deg/s), by that very function."""
+    arrays = {"est_att_err_deg": err[:, 0].copy(), "est_rate_err_dps": err[:, 1].copy()}
+    return campaign_stats.estimation_columns(_Arrays(arrays))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class _Arrays:
+    """What estimation_columns reads of a RunResult: its arrays."""
+
+    arrays: dict[str, np.ndarray]
+
+
+def _check_stands(specs: Sequence[RunSpec], out_i: np.ndarray) -> None:
+    """RunError, as the reference runner raises it, for a lane whose stand never aligned."""
+    for sp, code in zip(specs, out_i[:, 1], strict=True):
+        if code == estimator_lane.STAND_FAILED:
+            limit = sp.stand_us / 1e6 + estimation.STAND_EXTRA_MAX_S
+            raise RunError(f"the estimator did not align on the stand within {limit:g} s")
+
+
+def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0
+              ) -> list[dict[str, Any]]:
     """Run specs that share ``batch_key`` and that ``unsupported`` accepts; return the
     result columns of each (sitl.campaign.stats), in order. ``threads``: 0 spreads the lanes
-    over every core numba may use, 1 runs them on this thread (pool workers), n on n.
-    ``imu``: fly every lane on the estimator from that simple IMU (``LaneImu``)."""
+    over every core numba may use, 1 runs them on this thread (pool workers), n on n."""
     del chunk  # the kernels keep no history: nothing to chunk
     if not specs:
         return []
     kc = kernels()
     if kc is None:
         raise RunError("the batched runner needs numba (pip install numba)")
-    inp = _inputs(specs, imu)
+    inp = _inputs(specs)
     N = inp["n"]
     out_f = np.zeros((N, kc.NO))
-    out_i = np.zeros((N, 2), dtype=np.int64)
+    out_i = np.zeros((N, 3), dtype=np.int64)
+    est_out = inp["est_out"]
     if threads == 1 or N == 1:
-        kc.fly_serial(*inp["args"], out_f, out_i, np.zeros((1, 7)), False)
+        kc.fly_serial(*inp["args"], out_f, out_i, np.zeros((1, 7)), False, est_out)
     else:
         if threads > 1:
             kc.set_threads(threads)
-        kc.fly_lanes(*inp["args"], out_f, out_i)
-    return _rows(inp["stats"], out_f, out_i)
+        kc.fly_lanes(*inp["args"], out_f, out_i, est_out)
+    _check_stands(specs, out_i)
+    return _rows(inp["stats"], out_f, out_i, est_out, inp["args"][1][:, kc.I_EST])
 
 
-def fly_one(spec: RunSpec, imu: LaneImu | None = None) -> tuple[dict[str, Any], np.ndarray]:
+def fly_one(spec: RunSpec) -> tuple[dict[str, Any], np.ndarray]:
     """One run in the single-vehicle kernel: its result columns and its history, an array
-    (samples, 7) of q (w, x, y, z) and Omega (rad/s) at every plant sample flown (``imu``:
-    on the estimator, as run_batch)."""
+    (samples, 7) of q (w, x, y, z) and Omega (rad/s) at every plant sample flown."""
     kc = kernels()
     if kc is None:
         raise RunError("the single-vehicle kernel needs numba (pip install numba)")
-    inp = _inputs([spec], imu)
+    inp = _inputs([spec])
     out_f = np.zeros((1, kc.NO))
-    out_i = np.zeros((1, 2), dtype=np.int64)
+    out_i = np.zeros((1, 3), dtype=np.int64)
     hist = np.zeros((inp["n_steps"] + 1, 7))
-    kc.fly_serial(*inp["args"], out_f, out_i, hist, True)
-    return _rows(inp["stats"], out_f, out_i)[0], hist[:int(out_i[0, 0])]
+    est_out = inp["est_out"]
+    kc.fly_serial(*inp["args"], out_f, out_i, hist, True, est_out)
+    _check_stands([spec], out_i)
+    row = _rows(inp["stats"], out_f, out_i, est_out, inp["args"][1][:, kc.I_EST])[0]
+    return row, hist[:int(out_i[0, 0])]
 
 
 def row_of_result(res: RunResult) -> dict[str, Any]:

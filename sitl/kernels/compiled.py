@@ -22,10 +22,11 @@ the statistics of the sample, then at a controller update the state checks (NAN,
 the navigation draw, the law, the mixer and the actuator model, then the disturbance and one
 RK4 step. Scope (sitl.campaign.batch.unsupported says why a spec is not in it): a constant
 attitude command, hover thrust, attitude only, navigation none/random/bias, disturbance
-none/constant/random, motor lag allowed; no faults, no sitl.imu. Estimator lanes
-(lane_i[:, I_EST]) fly the law on fcu.math.estimator's estimate (its ``correction`` and
-``integrate``, compiled) from the simple IMU of sitl.kernels.imu_lane at every plant step
-(not the reference runner's ``--nav estimator``: see that module for what differs).
+none/constant/random/estimator, disturbance none/constant/random, motor lag allowed; no
+faults, no IMU recording. Estimator lanes (lane_i[:, I_EST]) are the reference runner's
+``--nav estimator`` (sitl.runner.EstimatorSide, sitl.kernels.estimator_lane): the stand until
+the estimator aligns, then every IMU period (I_EPER) the state checks, sitl.imu's realistic
+IMU and fcu.math.estimator's update, and at each Ts the law on the estimate.
 The specialised arithmetic of sitl.kernels.fast (diagonal J, the hold command, statistics
 with one atan2 only where a maximum may change) gives the general functions' bits.
 """
@@ -45,10 +46,11 @@ from numba.extending import register_jitable
 from fcu.math import estimator as fe
 from fcu.math import kernels as fk
 from fcu.math import quat, so3, vec
+from sitl import imu as si
 from sitl import plant as sp
-from sitl.kernels import fast, imu_lane, streams, trace
+from sitl.kernels import estimator_lane, fast, streams, trace
 
-_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fast, fe, imu_lane)
+_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fast, fe, si, estimator_lane)
 
 
 def _cache_dir() -> str:
@@ -67,7 +69,7 @@ CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
 for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fast.KERNELS, *fe.KERNELS,
-           *imu_lane.KERNELS, sp.rk4_step,
+           *si.KERNELS, *estimator_lane.KERNELS, sp.rk4_step,
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, so3.rodrigues):
     register_jitable(_f)
 
@@ -77,21 +79,47 @@ RUNNING, NAN, DIVERGED = 0, 1, 2
 F_Q, F_W, F_RD, F_WD, F_DWD = 0, 4, 7, 16, 19
 F_KR, F_KW, F_C, F_DR, F_DE, F_A, F_KAPPA, F_CHI = 22, 23, 24, 25, 26, 27, 28, 29
 F_DM, F_W11, F_W12, F_W22, F_R, F_EXISTS = 30, 33, 34, 35, 36, 37
-F_SG, F_SA, F_BG, F_BA = 38, 39, 40, 43  # estimator lanes: IMU noise, biases
-NF = 46
+#: Estimator lanes: the IMU's power-up state (sitl.kernels.estimator_lane.imu_state): M, b_0
+#: of the gyro, accel and mag (9 + 3 each), the rotor phases (4).
+F_IMU = 38
+NF = 78
+#: Per-lane integer inputs of estimator lanes: the IMU period, the stand (us), the IMU's key.
+I_EPER, I_STAND, I_IK0, I_IK1 = 6, 7, 8, 9
 #: Per-lane integer inputs (lane_i columns).
 I_TS, I_NAV, I_K0, I_K1, I_DIST, I_EST = 0, 1, 2, 3, 4, 5
-NI = 6
+NI = 10
 #: Disturbance kinds in the kernel: held constant (none, constant) or a table (random).
 DIST_HELD, DIST_TABLE = 0, 1
 #: Outputs: out_f holds the trace accumulator (sitl.kernels.trace.START's order); out_i
-#: n_rec (samples recorded) and the outcome code.
+#: n_rec (samples recorded), the outcome code and (estimator lanes) the estimation-error rows
+#: written to est_out[i, :n] (attitude error deg, rate error deg/s).
 NO = 11
 
 
 @numba.njit(cache=True)
+def _imu_state(lf, i):  # pragma: no cover - compiled
+    """Lane i's IMU state after power-up (sitl.kernels.estimator_lane.imu_state's layout)."""
+    o = F_IMU
+    Mg = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3], lf[i, o + 4], lf[i, o + 5],
+          lf[i, o + 6], lf[i, o + 7], lf[i, o + 8])
+    bg = (lf[i, o + 9], lf[i, o + 10], lf[i, o + 11])
+    o += 12
+    Ma = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3], lf[i, o + 4], lf[i, o + 5],
+          lf[i, o + 6], lf[i, o + 7], lf[i, o + 8])
+    ba = (lf[i, o + 9], lf[i, o + 10], lf[i, o + 11])
+    o += 12
+    Mm = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3], lf[i, o + 4], lf[i, o + 5],
+          lf[i, o + 6], lf[i, o + 7], lf[i, o + 8])
+    bm = (lf[i, o + 9], lf[i, o + 10], lf[i, o + 11])
+    o += 12
+    ph = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3])
+    return (Mg, bg, Ma, ba, Mm, bm, ph, 0, 0, 0, 0, 0, 0, 0, False)
+
+
+@numba.njit(cache=True)
 def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-         n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
+         n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep,
+         est_out):  # pragma: no cover - compiled
     q = (lf[i, F_Q], lf[i, F_Q + 1], lf[i, F_Q + 2], lf[i, F_Q + 3])
     w = (lf[i, F_W], lf[i, F_W + 1], lf[i, F_W + 2])
     Rd = (lf[i, F_RD], lf[i, F_RD + 1], lf[i, F_RD + 2], lf[i, F_RD + 3], lf[i, F_RD + 4],
@@ -107,15 +135,24 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
     ts = li[i, I_TS]
     kind, k0, k1 = li[i, I_NAV], li[i, I_K0], li[i, I_K1]
     table = li[i, I_DIST] == DIST_TABLE
-    est = li[i, I_EST] != 0  # an estimator lane (sitl.kernels.imu_lane)
-    sg, sa = lf[i, F_SG], lf[i, F_SA]
-    bg = (lf[i, F_BG], lf[i, F_BG + 1], lf[i, F_BG + 2])
-    ba = (lf[i, F_BA], lf[i, F_BA + 1], lf[i, F_BA + 2])
-    qh = q  # the estimate: aligned at the truth, zero bias
-    bh = (0.0, 0.0, 0.0)
-    anorm = EK[4]
-    rate = w
-    dt_imu = h_us * 1e-6
+    est = li[i, I_EST] != 0  # sitl.runner.EstimatorSide (sitl.kernels.estimator_lane)
+    ek, em, imf, per = EK, EM, IMF, PER  # estimator lanes' constants
+    ik0, ik1, eper = li[i, I_IK0], li[i, I_IK1], li[i, I_EPER]
+    ist = _imu_state(lf, i)
+    est_st = fe.initial_state(ek[4])
+    t_rel = 0  # sensor time of the release, us
+    next_z = 0  # the controller's ZOH (estimator lanes are called every IMU period)
+    n_est = 0
+    if est:
+        stand_us = li[i, I_STAND]
+        ist, est_st, t_rel = estimator_lane.stand(
+            ist, est_st, q, ik0, ik1, imf, per, ek, em, eper, ts * eper // math.gcd(ts, eper),
+            stand_us, stand_us + estimator_lane.STAND_EXTRA_US)
+        if t_rel < 0:
+            out_i[i, 0] = 0
+            out_i[i, 1] = estimator_lane.STAND_FAILED
+            out_i[i, 2] = 0
+            return
     p = (0.0, 0.0, 0.0)
     v = (0.0, 0.0, 0.0)
     F = (hf, hf, hf, hf)
@@ -144,18 +181,6 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
         if keep:
             hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
             hist[k, 4], hist[k, 5], hist[k, 6] = w
-        if est:  # fcu.math.estimator.AttitudeEstimator.update on the simple IMU's sample k
-            gyro, acc = imu_lane.sample(q, w, g, k0, k1, k, sg, sa, bg, ba)
-            if k == 0:
-                rate = (gyro[0] - bh[0], gyro[1] - bh[1], gyro[2] - bh[2])
-            else:
-                (ox, oy, oz, spin, _, _, _, ex, ey, ez, anorm, _,
-                 _) = fe.correction(qh, bh, anorm, dt_imu, gyro[0], gyro[1], gyro[2], True, acc,
-                                    EK)
-                qh2, bh, ok = fe.integrate(qh, bh, ox, oy, oz, spin, ex, ey, ez, dt_imu, EK)
-                if ok:
-                    qh = qh2
-                rate = (ox, oy, oz)
         if k == n_steps:
             break
         t = k * h_us
@@ -172,32 +197,44 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
                 outcome = DIVERGED
                 n_rec = k + 1
                 break
-            next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
-            # sitl.navigation.Navigation.measure (4.2)-(4.5)
-            if est:
-                Rb = quat.quat_to_mat(qh)
-                Ob = rate
-            elif kind == streams.NAV_NONE:
-                Rb = R
-                Ob = w
+            Rb = R
+            Ob = w
+            fresh = True
+            if est:  # sitl.runner.EstimatorSide.update: the IMU and estimator every period
+                next_t = t + eper
+                ist, est_st, took = estimator_lane.sense(ist, est_st, t_rel + t, q, w, F, ik0,
+                                                         ik1, imf, per, ek, em)
+                if took:  # sitl.estimation.EstimationRecord
+                    er, ew = estimator_lane.errors(q, est_st[0], w, est_st[2])
+                    est_out[i, n_est, 0] = er
+                    est_out[i, n_est, 1] = ew
+                    n_est += 1
+                fresh = t >= next_z  # the law at each Ts, on the estimate
+                if fresh:
+                    next_z = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
+                    Rb = quat.quat_to_mat(est_st[0])
+                    Ob = est_st[2]
             else:
-                phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
-                n_meas += 1
-                Rb = vec.mm(R, so3.rodrigues(phi))
-                Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
-            # fcu.math.controller.AttitudeController.tick
-            Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
-            if robust:
-                M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
-            else:
-                M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
-            if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
-                    and np.isfinite(M[2])):
-                outcome = NAN  # the mixer refuses it: sitl.runner halts the run with NAN
-                n_rec = k + 1
-                break
-            f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-            F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
+                next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
+                # sitl.navigation.Navigation.measure (4.2)-(4.5)
+                if kind != streams.NAV_NONE:
+                    phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
+                    n_meas += 1
+                    Rb = vec.mm(R, so3.rodrigues(phi))
+                    Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
+            if fresh:  # fcu.math.controller.AttitudeController.tick
+                Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
+                if robust:
+                    M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
+                else:
+                    M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
+                if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
+                        and np.isfinite(M[2])):
+                    outcome = NAN  # the mixer refuses it: sitl.runner halts the run with NAN
+                    n_rec = k + 1
+                    break
+                f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
+                F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
         if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
             dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
             jd += 1
@@ -220,26 +257,30 @@ def _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2
         out_f[i, j] = acc[j]
     out_i[i, 0] = n_rec
     out_i[i, 1] = outcome
+    out_i[i, 2] = n_est
 
 
 @numba.njit(cache=True, parallel=True)
 def fly_lanes(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-              n_steps, period_us, w0, EK, g, out_f, out_i):  # pragma: no cover - compiled
+              n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i,
+              est_out):  # pragma: no cover - compiled
     """Every lane of the batch, lanes spread over the cores (prange)."""
     hist = np.zeros((1, 7))
     for i in prange(lf.shape[0]):
         _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, False)
+             n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, False, est_out)
 
 
 @numba.njit(cache=True)
 def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-               n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover
+               n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep,
+               est_out):  # pragma: no cover
     """Every lane, one after the other on this thread; ``keep``: lane 0's history (q, Omega
     of every plant sample) into hist (n_steps + 1, 7) (the single-vehicle loop)."""
     for i in range(lf.shape[0]):
         _fly(i, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep and i == 0)
+             n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep and i == 0,
+             est_out)
 
 
 @numba.njit(cache=True)

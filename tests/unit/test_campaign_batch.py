@@ -111,7 +111,7 @@ def test_unsupported_specs_fall_back_to_the_reference():
     assert cb.unsupported(replace(sp, attitude_only=False)) is not None
     assert cb.unsupported(replace(sp, imu=True)) is not None
     assert cb.unsupported(replace(sp, disturbance="gust")) is not None
-    assert cb.unsupported(replace(sp, nav="estimator")) is not None
+    assert cb.unsupported(replace(sp, nav="estimator")) is None  # the kernels fly it too
     # run_chunk: 'auto' with too few lanes and 'batched' give the same rows as 'reference'.
     cases = _cases(duration_us=200_000)[:5]
     ref = cx.run_chunk(VEH, cases, "reference")

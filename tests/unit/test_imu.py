@@ -21,6 +21,8 @@ from sitl.imu import (
     RM3100_MAG,
     S_ACCEL,
     S_GYRO,
+    S_MAG,
+    SALTS,
     AxisModel,
     BaroModel,
     EarthField,
@@ -28,8 +30,13 @@ from sitl.imu import (
     ImuConfig,
     Triad,
     Vibration,
+    block_normals,
     imu_key,
+    read_normals,
+    triad_constants,
+    triad_read,
 )
+from sitl.kernels import streams
 from sitl.navigation import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
 from sitl.plant import PlantState
 
@@ -236,3 +243,47 @@ def test_tilted_at_rest_gyro_reads_rate_with_scale_error_bounded() -> None:
     slack = 0.5 * DEG + 1e-3
     assert abs(mean[2] - 1.0) <= 0.005 * (1 + 0.0125) + slack
     assert abs(mean[0]) <= 0.0125 * 1.005 + slack and abs(mean[1]) <= 0.0125 * 1.005 + slack
+
+
+def test_block_draws_are_the_scalar_draws() -> None:
+    """A Triad's normal numbers, drawn BLOCK reads at a time with numpy, are read_normals of
+    each read's base word (what the compiled kernels draw), across block boundaries."""
+    k0, k1 = imu_key(21)
+    for model, sid in ((ICM42688_GYRO, S_GYRO), (RM3100_MAG, S_MAG)):
+        tr = Triad(model, (k0, k1), sid)
+        M, b = tr.M, tuple(tr.b)
+        sig_n, sig_rw, lo, hi = triad_constants(model, tr.period_us)
+        for n in range(600):
+            x = (0.3, -0.2, 0.1)
+            y = tr.read(x, (0.0, 0.0, 0.0))
+            z = read_normals(streams.base_word(k0, k1 ^ SALTS[sid], n), sig_rw > 0.0)
+            *expect, b = triad_read(M, b, *x, 0.0, 0.0, 0.0, sig_n, sig_rw, lo, hi,
+                                    model.lsb, z)
+            assert y == tuple(expect)
+        assert tr.n == 600 and tuple(tr.b) == b
+
+
+def test_box_muller_normals_are_standard_normal() -> None:
+    """Moments of 60,000 draws (standard errors: mean 0.004, variance 0.006, kurtosis 0.02)
+    and a fraction beyond 2 sigma of 4.55 % (N(0, 1)), within five standard errors."""
+    k0, k1 = imu_key(0)
+    z = np.array(block_normals(k0, k1, 0, 10_000, True)).ravel()
+    assert abs(z.mean()) < 0.02
+    assert z.var() == pytest.approx(1.0, abs=0.03)
+    assert np.mean(z ** 4) / z.var() ** 2 == pytest.approx(3.0, abs=0.1)
+    assert np.mean(np.abs(z) > 2.0) == pytest.approx(0.0455, abs=0.0045)
+
+
+def test_a_sensor_s_numbers_do_not_depend_on_the_others() -> None:
+    """The gyro and accelerometer read the same with the magnetometer and barometer at other
+    rates (each sensor has its own stream: the kernels skip the barometer)."""
+    base = ImuConfig(vibration=Vibration(hover_force_n=F_HOVER))
+    other = replace(base, mag=replace(RM3100_MAG, rate_hz=10.0),
+                    baro=replace(base.baro, rate_hz=1.0))
+    a, b = Imu(base, seed=5), Imu(other, seed=5)
+    for k in range(300):
+        sa = a.sample(k * 1000, state(F=F_HOVER), (0.0, 0.0, 0.0))
+        sb = b.sample(k * 1000, state(F=F_HOVER), (0.0, 0.0, 0.0))
+        assert sa is not None and sb is not None
+        assert (sa.xgyro, sa.ygyro, sa.zgyro, sa.xacc, sa.yacc, sa.zacc) == (
+            sb.xgyro, sb.ygyro, sb.zgyro, sb.xacc, sb.yacc, sb.zacc)
