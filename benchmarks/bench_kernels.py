@@ -11,7 +11,8 @@ cases (random axes, 0-170 deg, 0-200 deg/s) of ``--duration`` s. Tables:
   (import + cache load, in a subprocess);
 - lanes: vehicle-seconds per wall second of the batched kernel at 16 ... 1024 lanes on one
   thread and on every core, beside the reference runner (sitl.runner.run) on the same cases,
-  and estimator lanes (``batch.LaneImu``: the law on the estimate from the simple IMU);
+  and estimator lanes (``--nav estimator``: sitl.imu's IMU, the stand and the estimator;
+  benchmarks/bench_sitl_estimator.py has more);
 - single vehicle: the single-vehicle kernel's real-time factor;
 - campaign: ``execute`` with the kernels on the serial backend (every core), a process pool,
   a dask LocalCluster, and the reference runner, the same cases (tables checked equal);
@@ -33,6 +34,7 @@ import sys
 import tempfile
 import time
 import timeit
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -113,15 +115,13 @@ def lanes(duration_s: float, sizes: list[int], ref_n: int) -> list[dict[str, Any
                          "threads": th, "veh_s_per_s": n * duration_s / t,
                          "setup_share": inp_t / t,
                          "ns_per_vehicle_step": t / (n * duration_s * 1000) * 1e9 * th})
-    # estimator lanes: the law on fcu.math.estimator's estimate from the simple compiled IMU
-    # at every plant step (1 kHz; sitl.kernels.imu_lane), the largest batch
-    imu = cb.LaneImu(gyro_noise=0.003, accel_noise=0.05, gyro_bias=(0.01, -0.005, 0.002),
-                     accel_bias=(0.05, 0.0, -0.02))
+    # estimator lanes (--nav estimator, sitl.kernels.estimator_lane: no stand here), the
+    # largest batch
     n = sizes[-1]
-    specs = _specs(n, duration_s)
-    cb.run_batch(specs[:2], threads=1, imu=imu)
+    specs = [replace(sp, nav="estimator") for sp in _specs(n, duration_s)]
+    cb.run_batch(specs[:2], threads=1)
     for th in (1, ncores):
-        t = _best(lambda specs=specs, th=th: cb.run_batch(specs, threads=th, imu=imu), 2)
+        t = _best(lambda specs=specs, th=th: cb.run_batch(specs, threads=th), 2)
         rows.append({"what": f"kernels, estimator lanes (1 kHz IMU), {n} lanes, {th} thread(s)",
                      "lanes": n, "threads": th, "veh_s_per_s": n * duration_s / t,
                      "ns_per_vehicle_step": t / (n * duration_s * 1000) * 1e9 * th})

@@ -274,7 +274,11 @@ def _rotor(Fi: float, ph: float, dt: float, f_hover: float, w_hover: float
     if not Fi > 0.0:
         return 0.0, ph, 0.0, 0.0, 0.0
     r = Fi / f_hover
-    p = (ph + w_hover * math.sqrt(r) * dt) % _TWO_PI
+    p = ph + w_hover * math.sqrt(r) * dt
+    if _TWO_PI <= p < 2.0 * _TWO_PI:  # p % 2 pi, exactly (Sterbenz), without fmod
+        p -= _TWO_PI
+    elif not 0.0 <= p < _TWO_PI:
+        p %= _TWO_PI
     c = math.cos(p)
     return r, p, c, math.sin(p), 2.0 * c * c - 1.0
 
