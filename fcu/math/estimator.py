@@ -211,15 +211,21 @@ class AttitudeEstimator:
         (kP, kI, ka, km, g, g_lo, g_hi, band_inv, tau, rate_inv, bias_rate, bias_max,
          berr2, clip, grange, arange, dt_max, sin_dis, dis_s, hold_us, frozen_n) = self._k
         gx, gy, gz = gyro
-        if not in_range(gx, gy, gz, grange):
+        # in_range and mag_valid, written out (no calls on the interpreted hot path).
+        if not (-grange <= gx <= grange and -grange <= gy <= grange and -grange <= gz <= grange):
             cnt.rejected_gyro += 1
             return False
-        if accel is not None and not in_range(accel[0], accel[1], accel[2], arange):
-            cnt.rejected_accel += 1
-            accel = None
-        if mag is not None and not mag_valid(mag[0], mag[1], mag[2]):
-            cnt.rejected_mag += 1
-            mag = None
+        if accel is not None:
+            ax, ay, az = accel
+            if not (-arange <= ax <= arange and -arange <= ay <= arange
+                    and -arange <= az <= arange):
+                cnt.rejected_accel += 1
+                accel = None
+        if mag is not None:
+            mx, my, mz = mag
+            if not (0.0 < mx * mx + my * my + mz * mz < math.inf):
+                cnt.rejected_mag += 1
+                mag = None
         # Sensor health: clipping and frozen output (degrade, keep integrating).
         if gx >= clip or gx <= -clip or gy >= clip or gy <= -clip or gz >= clip or gz <= -clip:
             cnt.gyro_clipped += 1
@@ -240,12 +246,13 @@ class AttitudeEstimator:
         if dt > dt_max:
             cnt.gaps += 1
             dt = dt_max
+        # ``advance``, written out (one call less on the interpreted hot path).
+        k = self._k
         has_a = accel is not None
-        has_m = mag is not None
-        q, b, rate, anf, wa, off, mag_used, ok = advance(
-            self._q, self._b, self._anorm, dt, gx, gy, gz, has_a,
-            accel if accel is not None else _ZERO, has_m, mag if mag is not None else _ZERO,
-            self._k, self._km)
+        q0 = self._q
+        (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa,
+         off) = correction(q0, self._b, self._anorm, dt, gx, gy, gz, has_a,
+                           accel if accel is not None else _ZERO, k)
         if has_a:
             self._anorm = anf
             if wa > 0.0:
@@ -259,10 +266,14 @@ class AttitudeEstimator:
                     self.accel_disagree = False
             else:
                 cnt.accel_gated += 1
-        if has_m and not mag_used:
-            cnt.mag_disagree += 1
+        if mag is not None:
+            ex, ey, ez, mag_used = mag_term(q0[0], q0[1], q0[2], q0[3], dx, dy, dz, mag[0],
+                                            mag[1], mag[2], ex, ey, ez, self._km)
+            if not mag_used:
+                cnt.mag_disagree += 1
+        q, b, ok = integrate(q0, self._b, ox, oy, oz, spin, ex, ey, ez, dt, k)
         self._b = b
-        self._rate = rate
+        self._rate = (ox, oy, oz)
         if not ok:  # cannot happen with finite, range-checked inputs
             self.reset()
             return False
