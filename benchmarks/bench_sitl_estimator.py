@@ -96,9 +96,14 @@ def lanes(sizes: list[int], duration_s: float) -> list[dict[str, Any]]:
         specs = _specs(n, duration_s)
         for th in sorted({1, ncores}):
             t = _best(lambda specs=specs, th=th: cb.run_batch(specs, threads=th), 3)
-            rows.append({"lanes": n, "threads": th, "veh_s_per_s": n * duration_s / t,
-                         "veh_s_per_s_per_thread": n * duration_s / t / th,
-                         "ns_per_vehicle_step": t * th / (n * duration_s * 1000) * 1e9})
+            row = {"lanes": n, "threads": th, "veh_s_per_s": n * duration_s / t,
+                   "veh_s_per_s_per_thread": n * duration_s / t / th,
+                   "ns_per_vehicle_step": t * th / (n * duration_s * 1000) * 1e9}
+            if th == 1:  # this thread's CPU time: what other load cannot inflate
+                tc = _best(lambda specs=specs: cb.run_batch(specs, threads=1), 3,
+                           time.thread_time)
+                row["veh_s_per_cpu_s"] = n * duration_s / tc
+            rows.append(row)
     kc.set_threads(ncores)
     return rows
 
@@ -195,7 +200,9 @@ def main() -> int:
     for r in res["lanes"]:
         print(f"{r['lanes']:5d} estimator lanes, {r['threads']} thread(s): "
               f"{r['veh_s_per_s']:8.0f} vehicle-s/s ({r['veh_s_per_s_per_thread']:.0f} per "
-              f"thread, {r['ns_per_vehicle_step']:.0f} ns per vehicle-step)")
+              f"thread, {r['ns_per_vehicle_step']:.0f} ns per vehicle-step)"
+              + (f"; per thread CPU s: {r['veh_s_per_cpu_s']:.0f}" if "veh_s_per_cpu_s" in r
+                 else ""))
     for k, v in res["per_sample"].items():
         print(f"{k:28s} {v:6.2f} us")
     return 0

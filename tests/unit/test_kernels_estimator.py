@@ -169,9 +169,12 @@ def test_an_estimator_run_in_the_kernel_is_the_reference_run(ts_us, h_us, stand_
 
 
 def test_a_diverging_estimator_run_stops_where_the_reference_stops() -> None:
-    spec = _case(5, ts_us=60_000, att=170.0, rate=400.0, dur=3_000_000).spec(VEH)
+    """A 170 deg recovery spins the vehicle past a 60 deg/s spin limit mid-run."""
+    spec = replace(_case(5, att=170.0, rate=0.0, dur=3_000_000).spec(VEH),
+                   spin_limit=math.radians(60.0))
     row = _assert_same_run(spec)
-    assert row["sim_s"] <= 3.0
+    assert row["outcome"] == "DIVERGED" and 0.1 < row["sim_s"] < 3.0
+    assert row["est_samples"] == round(row["sim_s"] * 1000)
 
 
 def test_estimator_lanes_are_independent_and_mix_with_other_kinds() -> None:
