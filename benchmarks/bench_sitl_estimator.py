@@ -8,9 +8,10 @@ per-sample cost of the CPython IMU and estimator, now and in an earlier revision
   --plant-step-ms 1 --nav estimator`` (1 kHz IMU, Ts 4 ms, the 2 s stand): D / wall time
   (the stand is flown, and paid for, but not counted), best of 5; the reference runner
   (sitl.runner.run) on the same spec, best of 2;
-- lanes: ``batch.run_batch`` of N stabilize cases (random axes, 0-60 deg, 0-60 deg/s), nav
-  estimator, 5 s each after the campaign's 2 s stand, on 1 thread and on every core numba
-  may use: vehicle-seconds (flight, stand not counted) per wall second, and per thread;
+- lanes: ``batch.run_batch`` of N stabilize cases (bench_kernels': random axes, 0-170 deg,
+  0-200 deg/s), nav estimator, 5 s each after the campaign's 2 s stand, on 1 thread and on
+  every core numba may use: vehicle-seconds (flight, stand not counted) per wall second, per
+  thread, and (1 thread) per second of the thread's CPU time;
 - per sample: ``Imu.sample`` at 1 kHz on a hovering vehicle (vibration on) and
   ``AttitudeEstimator.update`` on those samples (mag every tenth), in this tree and in the
   ``--before`` revision's sitl/imu.py and fcu/math/estimator.py (``git show``, loaded under
@@ -24,11 +25,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import subprocess
 import sys
 import time
 import types
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +40,6 @@ from fcu.math.so3 import rodrigues  # noqa: E402
 from fcu.vehicle import thesis_vehicle  # noqa: E402
 from sitl import estimation  # noqa: E402
 from sitl.campaign import batch as cb  # noqa: E402
-from sitl.campaign import cases as cc  # noqa: E402
-from sitl.campaign.schema import DesignChoice  # noqa: E402
 from sitl.plant import Plant, PlantConfig  # noqa: E402
 from sitl.runner import run  # noqa: E402
 from sitl.scenarios import Options, get  # noqa: E402
@@ -72,16 +71,11 @@ def single(duration_s: float) -> dict[str, Any]:
 
 
 def _specs(n: int, duration_s: float) -> list[Any]:
-    info = cc.DesignInfo.of(DesignChoice("stable", "stable", 0.06243, 0.03433, 0.006371,
-                                         "bench"), VEH)
-    rng = random.Random("bench-sitl-estimator")
-    out = []
-    for j in range(n):
-        rv, om = cc._axes_ic(rng.uniform(0.0, 60.0), rng.uniform(0.0, 60.0), rng)
-        out.append(cc.Case(info, 4000, "random-axes", rv, om, "estimator", j, "none",
-                           "robust", round(duration_s * 1e6), 1000, 0.2, cc.vehicle_id(VEH),
-                           stand_us=round(estimation.STAND_S * 1e6)).spec(VEH))
-    return out
+    """bench_kernels' stabilize cases, flown on the estimator after the campaign's stand."""
+    from benchmarks import bench_kernels
+
+    return [replace(sp, nav="estimator", stand_us=round(estimation.STAND_S * 1e6))
+            for sp in bench_kernels._specs(n, duration_s)]
 
 
 def lanes(sizes: list[int], duration_s: float) -> list[dict[str, Any]]:
