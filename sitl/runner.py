@@ -37,7 +37,6 @@ from fcu.math.vec import Mat3, Vec3
 from sitl import estimation, metrics
 from sitl.altitude import AltitudeHold, HoverThrust
 from sitl.imu import FIELDS_RESET
-from sitl.kernels import estimator_lane
 
 # What one run is (RunSpec, RunError, the limits) lives with the loop it feeds, sitl.loop;
 # the rest of the SITL takes it from here.
@@ -243,6 +242,8 @@ class EstimatorSide(InProcessSide):
         """The est_* histories (sitl.estimation.EstimationRecord.arrays), the attitude error
         with libm's atan2 (sitl.kernels.estimator_lane.attitude_errors_deg: the compiled
         kernels' bits)."""
+        from sitl.kernels import estimator_lane  # plain Python (no numba)
+
         rec = self._rec
         a = rec.arrays()
         qt = np.array(rec.q_true, dtype=float).reshape(-1, 4)
