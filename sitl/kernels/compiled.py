@@ -21,12 +21,12 @@ The loop is sitl.loop.simulate's with the InProcessSide (read them): at every pl
 the statistics of the sample, then at a controller update the state checks (NAN, DIVERGED),
 the navigation draw, the law, the mixer and the actuator model, then the disturbance and one
 RK4 step. Scope (sitl.campaign.batch.unsupported says why a spec is not in it): a constant
-attitude command, hover thrust, attitude only, navigation none/random/bias, disturbance
-none/constant/random/estimator, disturbance none/constant/random, motor lag allowed; no
-faults, no IMU recording. Estimator lanes (lane_i[:, I_EST]) are the reference runner's
-``--nav estimator`` (sitl.runner.EstimatorSide, sitl.kernels.estimator_lane): the stand until
-the estimator aligns, then every IMU period (I_EPER) the state checks, sitl.imu's realistic
-IMU and fcu.math.estimator's update, and at each Ts the law on the estimate.
+attitude command, hover thrust, attitude only, navigation none/random/bias/estimator,
+disturbance none/constant/random, motor lag allowed; no faults, no IMU recording.
+Estimator lanes (lane_i[:, I_EST]) are the reference runner's ``--nav estimator``
+(sitl.runner.EstimatorSide, sitl.kernels.estimator_lane): the stand until the estimator
+aligns, then every IMU period (I_EPER) the state checks, sitl.imu's realistic IMU and
+fcu.math.estimator's update, and at each Ts the law on the estimate.
 The specialised arithmetic of sitl.kernels.fast (diagonal J, the hold command, statistics
 with one atan2 only where a maximum may change) gives the general functions' bits.
 """
