@@ -28,16 +28,18 @@ The loop is sitl.loop.simulate's with the InProcessSide (read them): at every pl
 the statistics of the sample, then at a controller update the state checks (NAN, DIVERGED),
 the navigation draw, the law, the mixer and the actuator model, then the disturbance and one
 RK4 step. Scope (sitl.campaign.batch.unsupported says why a spec is not in it): a constant
-attitude command, hover thrust, attitude only, navigation none/random/bias, disturbance
-none/constant/random, motor lag allowed; no faults, no sitl.imu. Estimator lanes
-(lane_i[:, I_EST]) fly the law on fcu.math.estimator's estimate (its ``correction`` and
-``integrate``, compiled) from the simple IMU of sitl.kernels.imu_lane at every plant step
-(not the reference runner's ``--nav estimator``: see that module for what differs).
+attitude command, hover thrust, attitude only, navigation none/random/bias/estimator,
+disturbance none/constant/random, motor lag allowed; no faults, no IMU recording.
+Estimator lanes (lane_i[:, I_EST]) are the reference runner's ``--nav estimator``
+(sitl.runner.EstimatorSide, sitl.kernels.estimator_lane): the stand until the estimator
+aligns (``_start``), then every IMU period (I_EPER) the state checks, sitl.imu's realistic IMU
+and fcu.math.estimator's update, and at each Ts the law on the estimate.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from pathlib import Path
 
@@ -50,10 +52,11 @@ from numba.extending import register_jitable
 from fcu.math import estimator as fe
 from fcu.math import kernels as fk
 from fcu.math import quat, so3, vec
+from sitl import imu as si
 from sitl import plant as sp
-from sitl.kernels import imu_lane, streams, trace
+from sitl.kernels import estimator_lane, streams, trace
 
-_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fe, imu_lane)
+_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fe, si, estimator_lane)
 
 
 def _cache_dir() -> str:
@@ -77,7 +80,7 @@ CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
 for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fe.KERNELS,
-           *imu_lane.KERNELS, sp.rk4_step,
+           *si.KERNELS, *estimator_lane.KERNELS, sp.rk4_step,
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,
            so3.rodrigues):
     register_jitable(_f)
@@ -88,22 +91,48 @@ RUNNING, NAN, DIVERGED = 0, 1, 2
 F_Q, F_W, F_RD, F_WD, F_DWD = 0, 4, 7, 16, 19
 F_KR, F_KW, F_C, F_DR, F_DE, F_A, F_KAPPA, F_CHI = 22, 23, 24, 25, 26, 27, 28, 29
 F_DM, F_W11, F_W12, F_W22, F_R, F_EXISTS = 30, 33, 34, 35, 36, 37
-F_SG, F_SA, F_BG, F_BA = 38, 39, 40, 43  # estimator lanes: IMU noise, biases
-NF = 46
+#: Estimator lanes: the IMU's power-up state (sitl.kernels.estimator_lane.imu_state): M, b_0
+#: of the gyro, accel and mag (9 + 3 each), the rotor phases (4).
+F_IMU = 38
+NF = 78
 #: Per-lane integer inputs (lane_i columns).
 I_TS, I_NAV, I_K0, I_K1, I_DIST, I_EST = 0, 1, 2, 3, 4, 5
-NI = 6
+#: Per-lane integer inputs of estimator lanes: the IMU period, the stand (us), the IMU's key.
+I_EPER, I_STAND, I_IK0, I_IK1 = 6, 7, 8, 9
+NI = 10
 #: Disturbance kinds in the kernel: held constant (none, constant) or a table (random).
 DIST_HELD, DIST_TABLE = 0, 1
 #: Outputs: out_f holds the trace accumulator (sitl.kernels.trace.START's order); out_i
-#: n_rec (samples recorded) and the outcome code.
+#: n_rec (samples recorded), the outcome code and (estimator lanes) the estimation-error rows
+#: written to est_out[i, :n] (attitude error deg, rate error deg/s).
 NO = 11
+
+
+@numba.njit(inline="always")
+def _imu_state(lf, i):  # pragma: no cover - compiled
+    """Lane i's IMU state after power-up (sitl.kernels.estimator_lane.imu_state's layout)."""
+    o = F_IMU
+    Mg = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3], lf[i, o + 4], lf[i, o + 5],
+          lf[i, o + 6], lf[i, o + 7], lf[i, o + 8])
+    bg = (lf[i, o + 9], lf[i, o + 10], lf[i, o + 11])
+    o += 12
+    Ma = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3], lf[i, o + 4], lf[i, o + 5],
+          lf[i, o + 6], lf[i, o + 7], lf[i, o + 8])
+    ba = (lf[i, o + 9], lf[i, o + 10], lf[i, o + 11])
+    o += 12
+    Mm = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3], lf[i, o + 4], lf[i, o + 5],
+          lf[i, o + 6], lf[i, o + 7], lf[i, o + 8])
+    bm = (lf[i, o + 9], lf[i, o + 10], lf[i, o + 11])
+    o += 12
+    ph = (lf[i, o], lf[i, o + 1], lf[i, o + 2], lf[i, o + 3])
+    return (Mg, bg, Ma, ba, Mm, bm, ph, 0, 0, 0, 0, 0, 0, 0, False)
 
 
 @numba.njit(inline="always")
 def _lane(i, lf, li, w0, h_us, n_steps):  # pragma: no cover - compiled
     """Lane i's constants: the command, gains, bounds, navigation, disturbance kind, ellipse,
-    estimator inputs, the hold flag and the final window's first sample."""
+    estimator inputs (an estimator lane?, the IMU's key, its period, the stand), the hold flag
+    and the final window's first sample."""
     Rd = (lf[i, F_RD], lf[i, F_RD + 1], lf[i, F_RD + 2], lf[i, F_RD + 3], lf[i, F_RD + 4],
           lf[i, F_RD + 5], lf[i, F_RD + 6], lf[i, F_RD + 7], lf[i, F_RD + 8])
     Wd = (lf[i, F_WD], lf[i, F_WD + 1], lf[i, F_WD + 2])
@@ -111,36 +140,53 @@ def _lane(i, lf, li, w0, h_us, n_steps):  # pragma: no cover - compiled
     gains = (lf[i, F_KR], lf[i, F_KW], lf[i, F_C], lf[i, F_DR], lf[i, F_DE], lf[i, F_A])
     nav = (li[i, I_NAV], li[i, I_K0], li[i, I_K1], lf[i, F_KAPPA], lf[i, F_CHI])
     ell = (lf[i, F_W11], lf[i, F_W12], lf[i, F_W22], lf[i, F_R], lf[i, F_EXISTS] != 0.0)
-    imu = (li[i, I_EST] != 0, lf[i, F_SG], lf[i, F_SA],  # an estimator lane (imu_lane)
-           (lf[i, F_BG], lf[i, F_BG + 1], lf[i, F_BG + 2]),
-           (lf[i, F_BA], lf[i, F_BA + 1], lf[i, F_BA + 2]))
-    return (i, Rd, Wd, dWd, gains, nav, ell, imu, li[i, I_TS], li[i, I_DIST] == DIST_TABLE,
+    est = (li[i, I_EST] != 0, li[i, I_IK0], li[i, I_IK1], li[i, I_EPER], li[i, I_STAND])
+    return (i, Rd, Wd, dWd, gains, nav, ell, est, li[i, I_TS], li[i, I_DIST] == DIST_TABLE,
             trace.is_hold(Rd, Wd), trace.window_start(w0, h_us, n_steps))
 
 
 @numba.njit(inline="always")
-def _start(i, lf, hf, EK, n_steps):  # pragma: no cover - compiled
+def _start(i, L, lf, hf, EK, EM, IMF, PER, n_steps):  # pragma: no cover - compiled
     """Lane i's state before sample 0: q, Omega, rotor forces F, their command, the
-    disturbance torque, the statistics, the estimate (qh, bias, |a| filter, rate: aligned at
-    the truth, zero bias), next update, next disturbance draw, its index, measurements drawn,
-    samples recorded, outcome."""
+    disturbance torque, the statistics, the IMU's and the estimator's states, the sensor time
+    of the release (us), the law's next update (estimator lanes), the next state check /
+    update, next disturbance draw, its index, measurements drawn, samples recorded, outcome,
+    estimation records written. An estimator lane first stands at its initial attitude until
+    the estimator aligns (sitl.runner.EstimatorSide.stand); a stand that never aligns ends
+    the lane with estimator_lane.STAND_FAILED and no sample."""
     q = (lf[i, F_Q], lf[i, F_Q + 1], lf[i, F_Q + 2], lf[i, F_Q + 3])
     w = (lf[i, F_W], lf[i, F_W + 1], lf[i, F_W + 2])
     dM = (lf[i, F_DM], lf[i, F_DM + 1], lf[i, F_DM + 2])
-    return (q, w, (hf, hf, hf, hf), (0.0, 0.0, 0.0, 0.0), dM, trace.START, q, (0.0, 0.0, 0.0),
-            EK[4], w, 0, 0, 0, 0, n_steps + 1, RUNNING)
+    est, ik0, ik1, eper, stand_us = L[7]
+    ts = L[8]
+    ist = _imu_state(lf, i)
+    est_st = fe.initial_state(EK[4])
+    t_rel = 0
+    n_rec = n_steps + 1
+    outcome = RUNNING
+    if est:
+        ist, est_st, t_rel = estimator_lane.stand(
+            ist, est_st, q, ik0, ik1, IMF, PER, EK, EM, eper, ts * eper // math.gcd(ts, eper),
+            stand_us, stand_us + estimator_lane.STAND_EXTRA_US)
+        if t_rel < 0:
+            n_rec = 0
+            outcome = estimator_lane.STAND_FAILED
+    return (q, w, (hf, hf, hf, hf), (0.0, 0.0, 0.0, 0.0), dM, trace.START, ist, est_st, t_rel,
+            0, 0, 0, 0, 0, n_rec, outcome, 0)
 
 
 @numba.njit(inline="always")
 def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h_us, n_steps,
-            period_us, EK, g, hist, keep):  # pragma: no cover - compiled
-    """Lane state S after plant sample k (sitl.loop.simulate with the InProcessSide): the
-    statistics of the sample; unless it is the last, at a controller update the state checks
-    (NAN, DIVERGED: the lane ends), the navigation draw, the law, the mixer and the actuator
-    model, then the disturbance and one RK4 step."""
-    i, Rd, Wd, dWd, gains, nav, ell, imu, ts, table, hold, k_win = L
-    (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas, n_rec,
-     outcome) = S
+            period_us, EK, EM, IMF, PER, hist, keep, est_out):  # pragma: no cover - compiled
+    """Lane state S after plant sample k (sitl.loop.simulate with the InProcessSide, or the
+    EstimatorSide on estimator lanes): the statistics of the sample; unless it is the last,
+    at a controller update the state checks (NAN, DIVERGED: the lane ends), the navigation
+    draw (or the IMU and the estimator, every IMU period, and the law at each Ts on the
+    estimate), the law, the mixer and the actuator model, then the disturbance and one RK4
+    step."""
+    i, Rd, Wd, dWd, gains, nav, ell, estc, ts, table, hold, k_win = L
+    (q, w, F, F_cmd, dM, st, ist, est_st, t_rel, next_z, next_t, next_d, jd, n_meas, n_rec,
+     outcome, n_est) = S
     W11, W12, W22, r, exists = ell
     R = quat.quat_to_mat(q)
     ey, ex, nW = trace.sample_errors(R, w, Rd, Wd, hold)
@@ -148,24 +194,11 @@ def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h
     if keep:
         hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3] = q
         hist[k, 4], hist[k, 5], hist[k, 6] = w
-    kind, k0, k1, kappa, chim = nav
-    est, sg, sa, bg, ba = imu
-    dt_imu = h_us * 1e-6
-    if est:  # fcu.math.estimator.AttitudeEstimator.update on the simple IMU's sample k
-        gyro, acc = imu_lane.sample(q, w, g, k0, k1, k, sg, sa, bg, ba)
-        if k == 0:
-            rate = (gyro[0] - bh[0], gyro[1] - bh[1], gyro[2] - bh[2])
-        else:
-            (ox, oy, oz, spin, _, _, _, ex, ey, ez, anorm, _,
-             _) = fe.correction(qh, bh, anorm, dt_imu, gyro[0], gyro[1], gyro[2], True, acc,
-                                EK)
-            qh2, bh, ok = fe.integrate(qh, bh, ox, oy, oz, spin, ex, ey, ez, dt_imu, EK)
-            if ok:
-                qh = qh2
-            rate = (ox, oy, oz)
     if k == n_steps:
-        return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
-                n_rec, outcome)
+        return (q, w, F, F_cmd, dM, st, ist, est_st, t_rel, next_z, next_t, next_d, jd, n_meas,
+                n_rec, outcome, n_est)
+    kind, k0, k1, kappa, chim = nav
+    est, ik0, ik1, eper, _ = estc
     t = k * h_us
     if t >= next_t:
         # sitl.loop.state_lost
@@ -177,49 +210,61 @@ def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h
         elif w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > spin2:
             outcome = DIVERGED
         if outcome != RUNNING:
-            return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
-                    k + 1, outcome)
-        next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
-        # sitl.navigation.Navigation.measure (4.2)-(4.5)
-        if est:
-            Rb = quat.quat_to_mat(qh)
-            Ob = rate
-        elif kind == streams.NAV_NONE:
-            Rb = R
-            Ob = w
+            return (q, w, F, F_cmd, dM, st, ist, est_st, t_rel, next_z, next_t, next_d, jd,
+                    n_meas, k + 1, outcome, n_est)
+        Rb = R
+        Ob = w
+        fresh = True
+        if est:  # sitl.runner.EstimatorSide.update: the IMU and estimator every period
+            next_t = t + eper
+            ist, est_st, took = estimator_lane.sense(ist, est_st, t_rel + t, q, w, F, ik0, ik1,
+                                                     IMF, PER, EK, EM)
+            if took:  # sitl.estimation.EstimationRecord
+                er, ew = estimator_lane.errors(q, est_st[0], w, est_st[2])
+                est_out[i, n_est, 0] = er
+                est_out[i, n_est, 1] = ew
+                n_est += 1
+            fresh = t >= next_z  # the law at each Ts, on the estimate
+            if fresh:
+                next_z = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
+                Rb = quat.quat_to_mat(est_st[0])
+                Ob = est_st[2]
         else:
-            phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
-            n_meas += 1
-            Rb = vec.mm(R, so3.rodrigues(phi))
-            Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
-        # fcu.math.controller.AttitudeController.tick
-        kR, kW, c, dR, dE, a = gains
-        Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
-        if robust:
-            M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
-        else:
-            M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
-        if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
-                and np.isfinite(M[2])):
-            # the mixer refuses it: sitl.runner halts the run with NAN
-            return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas,
-                    k + 1, NAN)
-        f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-        F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
+            next_t = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
+            # sitl.navigation.Navigation.measure (4.2)-(4.5)
+            if kind != streams.NAV_NONE:
+                phi, chi = streams.nav_errors(kind, k0, k1, n_meas, kappa, chim)
+                n_meas += 1
+                Rb = vec.mm(R, so3.rodrigues(phi))
+                Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
+        if fresh:  # fcu.math.controller.AttitudeController.tick
+            kR, kW, c, dR, dE, a = gains
+            Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
+            if robust:
+                M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
+            else:
+                M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
+            if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
+                    and np.isfinite(M[2])):
+                # the mixer refuses it: sitl.runner halts the run with NAN
+                return (q, w, F, F_cmd, dM, st, ist, est_st, t_rel, next_z, next_t, next_d, jd,
+                        n_meas, k + 1, NAN, n_est)
+            f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
+            F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
     if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
         dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
         jd += 1
         next_d = (t // period_us + 1) * period_us
     z = (0.0, 0.0, 0.0)  # p, v: attitude only
     q, w, _, _, F = sp.rk4_step(P, q, w, z, z, F, F_cmd, dM)
-    return (q, w, F, F_cmd, dM, st, qh, bh, anorm, rate, next_t, next_d, jd, n_meas, n_rec,
-            outcome)
+    return (q, w, F, F_cmd, dM, st, ist, est_st, t_rel, next_z, next_t, next_d, jd, n_meas,
+            n_rec, outcome, n_est)
 
 
 @numba.njit(inline="always")
 def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
     """Lane i's outputs from its state S after the run (sitl.loop.end_state_lost)."""
-    q, w, st, n_rec, outcome = S[0], S[1], S[5], S[14], S[15]
+    q, w, st, n_rec, outcome, n_est = S[0], S[1], S[5], S[14], S[15], S[16]
     if outcome == RUNNING:
         if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])
                 and np.isfinite(q[3]) and np.isfinite(w[0]) and np.isfinite(w[1])
@@ -232,6 +277,7 @@ def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
         out_f[i, m] = acc[m]
     out_i[i, 0] = n_rec
     out_i[i, 1] = outcome
+    out_i[i, 2] = n_est
 
 
 #: Lanes flown together by one _fly call (their dependency chains overlap in the core; three
@@ -241,15 +287,16 @@ WAYS = 2
 
 @numba.njit(cache=True)
 def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-         n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover - compiled
+         n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep,
+         est_out):  # pragma: no cover - compiled
     """Lanes i .. i + n - 1 (n = 1 or WAYS = 2) flown together, sample by sample: their
     dependency chains (RK4 stages, the law) overlap in the core; each lane's arithmetic is
     its own (the same bits alone or together). ``keep``: lane i's history into hist."""
     j = i + n - 1
     La = _lane(i, lf, li, w0, h_us, n_steps)
     Lb = _lane(j, lf, li, w0, h_us, n_steps)
-    Sa = _start(i, lf, hf, EK, n_steps)
-    Sb = _start(j, lf, hf, EK, n_steps)
+    Sa = _start(i, La, lf, hf, EK, EM, IMF, PER, n_steps)
+    Sb = _start(j, Lb, lf, hf, EK, EM, IMF, PER, n_steps)
     for k in range(n_steps + 1):
         on_a = Sa[15] == RUNNING
         on_b = n > 1 and Sb[15] == RUNNING
@@ -257,10 +304,10 @@ def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, sp
             break
         if on_a:
             Sa = _sample(k, La, Sa, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
-                         h_us, n_steps, period_us, EK, g, hist, keep)
+                         h_us, n_steps, period_us, EK, EM, IMF, PER, hist, keep, est_out)
         if on_b:
             Sb = _sample(k, Lb, Sb, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2,
-                         h_us, n_steps, period_us, EK, g, hist, False)
+                         h_us, n_steps, period_us, EK, EM, IMF, PER, hist, False, est_out)
     _finish(i, Sa, spin2, out_f, out_i)
     if n > 1:
         _finish(j, Sb, spin2, out_f, out_i)
@@ -268,19 +315,21 @@ def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, sp
 
 @numba.njit(cache=True, parallel=True)
 def fly_lanes(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-              n_steps, period_us, w0, EK, g, out_f, out_i):  # pragma: no cover - compiled
+              n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i,
+              est_out):  # pragma: no cover - compiled
     """Every lane of the batch, WAYS at a time (_fly), spread over the cores (prange)."""
     hist = np.zeros((1, 7))
     n = lf.shape[0]
     for m in prange((n + WAYS - 1) // WAYS):
         _fly(WAYS * m, min(WAYS, n - WAYS * m), lf, li, dtab, P, J, Ji, robust, thrust, fmax,
-             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, g, out_f, out_i, hist,
-             False)
+             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f,
+             out_i, hist, False, est_out)
 
 
 @numba.njit(cache=True)
 def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-               n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep):  # pragma: no cover
+               n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep,
+               est_out):  # pragma: no cover
     """Every lane, WAYS at a time (_fly) one after the other on this thread; ``keep``: lane
     0's history (q, Omega of every plant sample) into hist (n_steps + 1, 7), lane 0 flown
     alone (the single-vehicle loop)."""
@@ -289,7 +338,8 @@ def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, sp
     while m < n:
         c = 1 if keep and m == 0 else min(WAYS, n - m)
         _fly(m, c, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, g, out_f, out_i, hist, keep and m == 0)
+             n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep and m == 0,
+             est_out)
         m += c
 
 
