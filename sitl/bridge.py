@@ -84,7 +84,7 @@ from sitl.loop import Halt, PlantSide, UpdateRecord, new_record, simulate
 from sitl.lossy_link import ImpairedTransport, Impairment
 from sitl.metrics import Outcome
 from sitl.navigation import Imu, ImuSample, Measurement
-from sitl.plant import Forces, PlantState
+from sitl.plant import Forces, PlantConfig, PlantState
 from sitl.references import AttitudeHold, PitchFlips
 from sitl.runner import RunError, RunResult, RunSpec, finish_run
 from sitl.scenarios import Options, Scenario, ScenarioResult
@@ -676,6 +676,18 @@ class LinkSession:
             self.tlog = None
 
 
+def _realistic_imu(cfg: PlantConfig, seed: int) -> Any:
+    """The realistic IMU of a run over the link (sitl.estimation.make_imu): compiled
+    (sitl.kernels.imu_compiled.CompiledImu: the same samples, bit for bit, about 2 us a
+    sample instead of 9-10 in the lockstep's plant side) when numba is installed."""
+    imu = estimation.make_imu(cfg, seed)
+    try:
+        from sitl.kernels.imu_compiled import CompiledImu
+    except ImportError:  # pragma: no cover - numba is a dependency of sitl
+        return imu
+    return CompiledImu(imu.config, seed)
+
+
 class LinkSide:
     """The MAVLink controller side of the loop (sitl.loop.ControllerSide). At every sensor
     sample (``period_us``: the session's sensor period) HIL_STATE_QUATERNION (when the
@@ -694,7 +706,7 @@ class LinkSide:
         self._sess = sess
         self._plant = world.plant
         self._estimator = estimation.uses_estimator(spec.nav)
-        self._imu: Any = (estimation.make_imu(world.cfg, spec.seed) if self._estimator
+        self._imu: Any = (_realistic_imu(world.cfg, spec.seed) if self._estimator
                           else Imu(seed=spec.seed, g=world.cfg.g))
         self._reset_bit = FIELDS_RESET if self._estimator else 0  # the first sample of a run
         self._base = base_us
