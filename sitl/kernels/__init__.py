@@ -1,10 +1,17 @@
 """Compiled kernels of the SITL (numba) and the counter-based random streams they share.
 
 - ``sitl.kernels.streams``: counter-based random numbers in plain integer arithmetic, the
-  navigation draws (4.2)-(4.5); plain Python, used by sitl.navigation in CPython and compiled
-  into the kernels (the same numbers on both paths). No numba here.
+  navigation draws (4.2)-(4.5); plain Python, used by sitl.navigation and sitl.imu in CPython
+  and compiled into the kernels (the same numbers on both paths). No numba here.
+- ``sitl.kernels.trace``: the campaign statistics sample by sample (plain Python, compiled).
+- ``sitl.kernels.estimator_lane``: the reference runner's ``--nav estimator`` sensing (sitl.imu's
+  IMU and fcu.math.estimator's update policy) as plain functions on tuples, for the kernels.
 - ``sitl.kernels.compiled``: imports numba, registers the shared scalar functions
-  (fcu.math.kernels, sitl.plant.rk4_step, the streams) with ``register_jitable`` and builds the
-  single-vehicle loop and the batched loop over lanes (``prange``). Import it only where the
-  kernels are wanted: importing numba costs about 0.3 s.
+  (fcu.math.kernels, sitl.plant.rk4_step, the streams, sitl.imu, the estimator) with
+  ``register_jitable`` and builds the single-vehicle loop and the batched loop over lanes
+  (``prange``). Import it only where the kernels are wanted: importing numba costs about 0.3 s.
+- ``sitl.kernels.ticks``: the controller updates of a single-vehicle kernel run, recomputed
+  compiled, from which sitl.kernel_run rebuilds the reference runner's result.
+- ``sitl.kernels.imu_compiled``: ``CompiledImu``, sitl.imu.Imu with its sample compiled (the
+  lockstep plant's IMU, sitl.bridge).
 """
