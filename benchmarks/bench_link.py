@@ -192,7 +192,7 @@ def inproc_split(sim_s: float, nav: str = "estimator") -> dict[str, Any]:
 
     plant_tr = _Handover(fcu_tr, serve)
     fcu_tr.plant_in = plant_tr
-    make_imu = estimation.make_imu
+    make_imu = bridge._realistic_imu  # the plant's IMU over the link (compiled when it can)
 
     def timed_imu(*args: Any, **kw: Any) -> Any:  # the IMU of the run, its samples timed
         imu = make_imu(*args, **kw)
@@ -207,7 +207,7 @@ def inproc_split(sim_s: float, nav: str = "estimator") -> dict[str, Any]:
         imu.sample = timed
         return imu
 
-    estimation.make_imu = timed_imu
+    bridge._realistic_imu = timed_imu
     try:
         loop._send_sim_heartbeat()
         sess = bridge.LinkSession(Link(plant_tr, 1, 51, name="plant"),
@@ -221,7 +221,7 @@ def inproc_split(sim_s: float, nav: str = "estimator") -> dict[str, Any]:
         res = sess._fly(spec, None)
         total = clock() - t0
     finally:
-        estimation.make_imu = make_imu
+        bridge._realistic_imu = make_imu
     n = sess.stats.sensor_messages - n0
     return {"round_trips": n, "total_us": total / n / 1e3, "fcu_us": acc["fcu"] / n / 1e3,
             "plant_us": (total - acc["fcu"]) / n / 1e3, "imu_us": acc["imu"] / n / 1e3,
