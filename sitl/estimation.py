@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from fcu.math.estimator import AttitudeEstimator, EstimatorConfig
+from fcu.math.estimator import rotvec_between as rotvec_between  # phi of (4.2)
 from fcu.math.units import DEG
 from fcu.math.vec import ZERO
 from sitl.imu import EarthField, Imu, ImuConfig, Vibration
@@ -115,14 +116,25 @@ class EstimationRecord:
         """``est_*`` histories: est_t_us, est_q (estimate), est_rate (bias-corrected gyro,
         rad/s), est_att_err_deg (angle between true and estimated attitude, deg) and
         est_rate_err_dps (|true rate - bias-corrected gyro|, deg/s)."""
+        return record_arrays(*self.columns())
+
+    def columns(self) -> tuple[np.ndarray, ...]:
+        """The records as arrays: t_us (int64), q_true, q_est (N, 4), w_true, w_est (N, 3)."""
         n = len(self.t_us)
-        qt = np.array(self.q_true, dtype=float).reshape(n, 4)
-        qe = np.array(self.q_est, dtype=float).reshape(n, 4)
-        wt = np.array(self.w_true, dtype=float).reshape(n, 3)
-        we = np.array(self.w_est, dtype=float).reshape(n, 3)
-        return {"est_t_us": np.array(self.t_us, dtype=np.int64), "est_q": qe, "est_rate": we,
-                "est_att_err_deg": quat_angle_deg(qt, qe),
-                "est_rate_err_dps": np.degrees(np.linalg.norm(we - wt, axis=1))}
+        return (np.array(self.t_us, dtype=np.int64),
+                np.array(self.q_true, dtype=float).reshape(n, 4),
+                np.array(self.q_est, dtype=float).reshape(n, 4),
+                np.array(self.w_true, dtype=float).reshape(n, 3),
+                np.array(self.w_est, dtype=float).reshape(n, 3))
+
+
+def record_arrays(t_us: np.ndarray, qt: np.ndarray, qe: np.ndarray, wt: np.ndarray,
+                  we: np.ndarray) -> dict[str, np.ndarray]:
+    """EstimationRecord.arrays of the recorded columns: run times (us, int64), true and
+    estimated quaternions (N, 4), true rates and bias-corrected gyro (N, 3, rad/s)."""
+    return {"est_t_us": t_us, "est_q": qe, "est_rate": we,
+            "est_att_err_deg": quat_angle_deg(qt, qe),
+            "est_rate_err_dps": np.degrees(np.linalg.norm(we - wt, axis=1))}
 
 
 def quat_angle_deg(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
@@ -133,25 +145,6 @@ def quat_angle_deg(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     v = (qa[:, :1] * qb[:, 1:] - qb[:, :1] * qa[:, 1:]
          - np.cross(qa[:, 1:], qb[:, 1:]))
     return np.degrees(2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w)))
-
-
-def rotvec_between(qa: Any, qb: Any) -> tuple[float, float, float]:
-    """Rotation vector phi (rad, body of qa) with R_b = R_a exp(hat(phi)), for unit
-    quaternions qa, qb (w-first): the error z of (4.2) when qa is the truth, qb the estimate."""
-    aw, ax, ay, az = qa
-    bw, bx, by, bz = qb
-    # conj(qa) (x) qb
-    w = aw * bw + ax * bx + ay * by + az * bz
-    x = aw * bx - ax * bw - (ay * bz - az * by)
-    y = aw * by - ay * bw - (az * bx - ax * bz)
-    z = aw * bz - az * bw - (ax * by - ay * bx)
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    n = math.sqrt(x * x + y * y + z * z)
-    if n < 1e-12:
-        return (2.0 * x, 2.0 * y, 2.0 * z)
-    k = 2.0 * math.atan2(n, w) / n
-    return (k * x, k * y, k * z)
 
 
 def _stats(x: np.ndarray) -> dict[str, float | None]:
@@ -187,4 +180,28 @@ def counters_dict(est: AttitudeEstimator) -> dict[str, int]:
 
 def bias_dps(est: AttitudeEstimator) -> list[float]:
     """The estimator's gyro-bias estimate, deg/s."""
-    return [b / DEG for b in est.bias]
+    return bias_list_dps(est.bias)
+
+
+def bias_list_dps(b: Any) -> list[float]:
+    """A gyro-bias estimate b (rad/s, 3) in deg/s."""
+    return [x / DEG for x in b]
+
+
+def stand_info(t_us: int, min_us: int, aligned_at: int | None, bias: Any, wall_s: float
+               ) -> dict[str, Any]:
+    """The summary's ``stand``: released at sensor time t_us after at least min_us, first
+    aligned at aligned_at (us, None: never), the bias then (rad/s), its wall time (s)."""
+    return {"stand_s": t_us / 1e6, "planned_stand_s": min_us / 1e6,
+            "align_s": None if aligned_at is None else aligned_at / 1e6,
+            "release_sensor_time_s": t_us / 1e6, "bias_at_release_dps": bias_list_dps(bias),
+            "wall_seconds": wall_s}
+
+
+def estimator_info(aligned: bool, degraded: bool, accel_disagree: bool, bias: Any,
+                   counters: dict[str, int]) -> dict[str, Any]:
+    """The summary's ``estimator``: the in-process estimator's flags, bias (rad/s) and
+    event counters at the end of the run."""
+    return {"where": "in-process (fcu.math.estimator.AttitudeEstimator)",
+            "aligned": aligned, "degraded": degraded, "accel_disagree": accel_disagree,
+            "bias_dps": bias_list_dps(bias), "counters": counters}

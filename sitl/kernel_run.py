@@ -31,11 +31,13 @@ from typing import Any
 
 import numpy as np
 
+from fcu.math import estimator as fe
 from fcu.math.laws import RobustLaw
 from fcu.math.mixer import QuadXMixer
 from fcu.math.quat import quat_to_mat
 from fcu.math.sampling import ZeroOrderHold
 from fcu.math.vec import ZERO, inv_sym
+from sitl import estimation
 from sitl.altitude import HoverThrust
 from sitl.loop import (
     TICK_SHAPES,
@@ -51,11 +53,13 @@ from sitl.metrics import Outcome
 from sitl.plant import PlantState
 from sitl.references import AttitudeHold
 from sitl.runner import (
+    EstimatorSide,
     InProcessSide,
     RunError,
     RunResult,
     RunSpec,
     build_law,
+    estimation_arrays,
     finish_run,
     run,
     side_for,
@@ -113,6 +117,10 @@ def run_kernel(spec: RunSpec, progress: Progress | None = None) -> RunResult:
     n_steps = spec.duration_us // spec.plant_step_us
     if progress is not None:
         progress(0, n_steps)
+    if batch.kernels() is not None:  # numba's set-up, as an import: not the run's wall time
+        from sitl.kernels import ticks
+
+        ticks.ready()
     wall0 = time.perf_counter()
     _, hist = batch.fly_one(spec)
     flight = (replay_compiled if compiled_replay_fits(spec) else replay)(spec, hist, wall0)
@@ -229,23 +237,27 @@ def replay(spec: RunSpec, hist: np.ndarray, wall0: float | None = None) -> Fligh
 
 def compiled_replay_fits(spec: RunSpec) -> bool:
     """Whether sitl.kernels.ticks replays spec's controller side: the in-process side on
-    the navigation model (none/random/bias), hover thrust, a constant attitude command,
-    attitude only, no faults, no IMU. Other sides are replayed in CPython (``replay``)."""
-    return (side_for(spec) is InProcessSide and spec.nav in ("none", "random", "bias")
+    the navigation model (none/random/bias) or the estimator's side (nav estimator), hover
+    thrust, a constant attitude command, attitude only, no faults, no IMU recording. Other
+    sides are replayed in CPython (``replay``)."""
+    side = side_for(spec)
+    return (((side is InProcessSide and spec.nav in ("none", "random", "bias"))
+             or (side is EstimatorSide and spec.nav == estimation.ESTIMATOR))
             and isinstance(spec.reference, AttitudeHold) and spec.attitude_only
             and not spec.altitude_hold and spec.faults is None and not spec.imu)
 
 
 def replay_compiled(spec: RunSpec, hist: np.ndarray, wall0: float | None = None) -> Flight:
     """``replay`` for a spec that ``compiled_replay_fits``, in one compiled loop over the
-    updates (sitl.kernels.ticks): the same Flight, to the bit."""
+    updates (sitl.kernels.ticks: ``replay``, or ``stand`` and ``replay_estimator`` for the
+    estimator's side): the same Flight, to the bit."""
     from sitl.kernels import ticks
 
     if wall0 is None:
         wall0 = time.perf_counter()
     if not compiled_replay_fits(spec):
         raise RunError("the compiled replay flies the in-process side on the navigation "
-                       "model only")
+                       "model or the estimator only")
     world = plant_side(spec)
     cfg, plant, nav = world.cfg, world.plant, world.nav
     law, b = build_law(spec)
@@ -264,13 +276,19 @@ def replay_compiled(spec: RunSpec, hist: np.ndarray, wall0: float | None = None)
     n_upd = -(-spec.duration_us // spec.ts_us) + 1
     out, F_app = ticks.buffers(n_upd, n)
     thrust = float(HoverThrust(cfg).T)
-    k0, k1 = nav.key
-    m, code, k_end = ticks.replay(
-        np.ascontiguousarray(hist), n, spec.ts_us, h, n_steps, nav.kind_code, k0, k1,
-        nav.kappa_max, nav.chi_max, tuple(cmd.Rd), tuple(cmd.Omega_d), tuple(cmd.dOmega_d),
-        J, tuple(Ji), robust, spec.gains.kR, spec.gains.kW, spec.gains.c, b.deltaR, b.deltaE,
-        b.a, thrust, mixer.fmax, mixer._k_rp, mixer._k_yaw, cfg.motor_tau > 0.0,
-        plant._lag_full, tuple(s0.F), spec.spin_limit ** 2, out, F_app)
+    ctl = (tuple(cmd.Rd), tuple(cmd.Omega_d), tuple(cmd.dOmega_d), J, tuple(Ji), robust,
+           spec.gains.kR, spec.gains.kW, spec.gains.c, b.deltaR, b.deltaE, b.a, thrust,
+           mixer.fmax, mixer._k_rp, mixer._k_yaw, cfg.motor_tau > 0.0, plant._lag_full,
+           tuple(s0.F), spec.spin_limit ** 2)
+    hist = np.ascontiguousarray(hist)
+    extra: dict[str, np.ndarray] = {}
+    info: dict[str, Any] = {}
+    if spec.nav == estimation.ESTIMATOR:
+        m, code, k_end, extra, info = _replay_estimator(spec, world, hist, ctl, out, F_app)
+    else:
+        k0, k1 = nav.key
+        m, code, k_end = ticks.replay(hist, n, spec.ts_us, h, n_steps, nav.kind_code, k0, k1,
+                                      nav.kappa_max, nav.chi_max, *ctl, out, F_app)
     n_flown = n_steps + 1 if code == ticks.STOP_NONE else k_end + 1
     if code < 0 or n_flown != n:
         raise KernelReplayError(f"the kernel flew {n} samples, the replay {n_flown}")
@@ -291,20 +309,72 @@ def replay_compiled(spec: RunSpec, hist: np.ndarray, wall0: float | None = None)
         stopped, stop_reason = end_state_lost(last, spec.spin_limit ** 2) or (None, "")
     wall = time.perf_counter() - wall0
     a = _plant_arrays(spec, world, hist, F_app)
-    add_tick_columns(a, _columns(out[:m], h, ticks.COLUMNS, thrust, cmd.Rd))
-    return Flight(a, world.bounds, stopped, stop_reason, wall, {})
+    add_tick_columns(a, _tick_columns(out[:m], h, thrust, cmd.Rd))
+    a.update(extra)
+    return Flight(a, world.bounds, stopped, stop_reason, wall, info)
 
 
-def _columns(out: np.ndarray, h_us: int, layout: tuple[tuple[str, int], ...], thrust: float,
-             Rd: tuple[float, ...]) -> dict[str, np.ndarray]:
-    """sitl.loop.add_tick_columns' columns from the compiled replay's rows (``layout``:
-    name and width of each column of ``out``) and the constant thrust (N) and command."""
-    m = len(out)
+def _replay_estimator(spec: RunSpec, world: Any, hist: np.ndarray, ctl: tuple, out: np.ndarray,
+                      F_app: np.ndarray
+                      ) -> tuple[int, int, int, dict[str, np.ndarray], dict[str, Any]]:
+    """sitl.kernels.ticks' replay of the estimator's side (sitl.runner.EstimatorSide, its
+    stand included) with ``ctl`` the law's, the mixer's and the plant's constants: (updates,
+    stop code, sample index of the stop, the est_* arrays, the side's summary keys)."""
+    from sitl.kernels import estimator_lane as el
+    from sitl.kernels import ticks
+
+    h = spec.plant_step_us
+    imu = estimation.make_imu(world.cfg, spec.seed)
+    est = estimation.make_estimator(imu.config.field)
+    ek = tuple(float(x) for x in est._k)  # one type for numba (sitl.campaign.batch's too)
+    imf, per = el.imu_constants(imu)
+    k0, k1 = imu.key
+    period = EstimatorSide.period_of(imu.gyro.period_us, spec.ts_us, h)
+    stand_q = estimation.stand_state(world.plant, spec.R0, spec.p0).q
+    wall0 = time.perf_counter()
+    ist, st, t0, t_al = ticks.stand(el.imu_state(imu), fe.initial_state(ek[4]), stand_q, k0,
+                                    k1, imf, per, ek, est._km, period,
+                                    estimation.stand_grid_us(spec.ts_us, period),
+                                    spec.stand_us, spec.stand_us + el.STAND_EXTRA_US)
+    if t0 < 0:
+        raise RunError(f"the estimator did not align on the stand within "
+                       f"{(spec.stand_us + el.STAND_EXTRA_US) / 1e6:g} s")
+    stand = estimation.stand_info(t0, spec.stand_us, None if t_al < 0 else t_al, st[1],
+                                  time.perf_counter() - wall0)
+    rows = ticks.estimation_buffer(len(hist))  # at most one gyro sample per plant sample
+    m, n_est, code, k_end, st = ticks.replay_estimator(
+        hist, len(hist), spec.ts_us, h, spec.duration_us // h, period, t0, ist, st, k0, k1,
+        imf, per, ek, est._km, *ctl, out, rows, F_app)
+    cols = _columns(rows[:n_est], ticks.EST_COLUMNS)
+    extra = estimation_arrays(cols["t_us"][:, 0].astype(np.int64), cols["q_true"],
+                              cols["q_est"], cols["w_true"], cols["w_est"])
+    health = st[8]
+    info = {"stand": stand, "estimator": estimation.estimator_info(
+        bool(st[5]), bool(fe.state_degraded(st, est.cfg.frozen_n)), bool(health[6]), st[1],
+        dict(zip(fe.COUNTERS, (int(x) for x in health[0]), strict=True)))}
+    return m, code, k_end, extra, info
+
+
+def _columns(out: np.ndarray, layout: tuple[tuple[str, int], ...]
+             ) -> dict[str, np.ndarray]:
+    """The columns of the compiled replay's rows ``out`` (``layout``: name and width of
+    each), each a contiguous (rows, width) array."""
     cols: dict[str, np.ndarray] = {}
     i = 0
     for name, width in layout:
-        cols[name] = out[:, i:i + width]
+        cols[name] = np.ascontiguousarray(out[:, i:i + width])
         i += width
+    return cols
+
+
+def _tick_columns(out: np.ndarray, h_us: int, thrust: float, Rd: tuple[float, ...]
+                  ) -> dict[str, np.ndarray]:
+    """sitl.loop.add_tick_columns' columns from the compiled replay's update rows
+    (sitl.kernels.ticks.COLUMNS) and the constant thrust (N) and command."""
+    from sitl.kernels import ticks
+
+    m = len(out)
+    cols = _columns(out, ticks.COLUMNS)
     c: dict[str, np.ndarray] = {}
     for name, shape in TICK_SHAPES.items():
         if name == "thrust":
@@ -312,7 +382,7 @@ def _columns(out: np.ndarray, h_us: int, layout: tuple[tuple[str, int], ...], th
         elif name == "Rd":
             c[name] = np.broadcast_to(np.array(Rd, dtype=float).reshape(3, 3), (m, 3, 3)).copy()
         else:
-            c[name] = np.ascontiguousarray(cols[name]).reshape(m, *shape)
+            c[name] = cols[name].reshape(m, *shape)
     c["saturated"] = cols["saturated"][:, 0] != 0.0
     c["t_us"] = cols["t_us"][:, 0].astype(np.int64)  # whole us, exact in a float
     return c

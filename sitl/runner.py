@@ -217,11 +217,8 @@ class EstimatorSide(InProcessSide):
                 aligned_at = t
             t += period
         self._t0 = t
-        self._stand = {"stand_s": t / 1e6, "planned_stand_s": min_us / 1e6,
-                       "align_s": None if aligned_at is None else aligned_at / 1e6,
-                       "release_sensor_time_s": t / 1e6,
-                       "bias_at_release_dps": estimation.bias_dps(self.est),
-                       "wall_seconds": time.perf_counter() - wall0}
+        self._stand = estimation.stand_info(t, min_us, aligned_at, self.est.bias,
+                                            time.perf_counter() - wall0)
 
     def update(self, t_us: int, s: PlantState, R: Mat3, sensed: Measurement, cmd: Command,
                fresh: bool) -> Forces:
@@ -242,23 +239,27 @@ class EstimatorSide(InProcessSide):
         """The est_* histories (sitl.estimation.EstimationRecord.arrays), the attitude error
         with libm's atan2 (sitl.kernels.estimator_lane.attitude_errors_deg: the compiled
         kernels' bits)."""
-        from sitl.kernels import estimator_lane  # plain Python (no numba)
-
-        rec = self._rec
-        a = rec.arrays()
-        qt = np.array(rec.q_true, dtype=float).reshape(-1, 4)
-        a["est_att_err_deg"] = estimator_lane.attitude_errors_deg(qt, a["est_q"])
-        return a
+        return estimation_arrays(*self._rec.columns())
 
     def info(self) -> dict[str, Any]:
         """Summary keys: the stand and the estimator's state at the end."""
         est = self.est
         return {"stand": self._stand,
-                "estimator": {"where": "in-process (fcu.math.estimator.AttitudeEstimator)",
-                              "aligned": est.aligned, "degraded": est.degraded,
-                              "accel_disagree": est.accel_disagree,
-                              "bias_dps": estimation.bias_dps(est),
-                              "counters": estimation.counters_dict(est)}}
+                "estimator": estimation.estimator_info(est.aligned, est.degraded,
+                                                       est.accel_disagree, est.bias,
+                                                       estimation.counters_dict(est))}
+
+
+def estimation_arrays(t_us: np.ndarray, qt: np.ndarray, qe: np.ndarray, wt: np.ndarray,
+                      we: np.ndarray) -> dict[str, np.ndarray]:
+    """EstimatorSide's est_* histories of its records (sitl.estimation.record_arrays), the
+    attitude error with libm's atan2 (sitl.kernels.estimator_lane.attitude_errors_deg: the
+    compiled kernels' bits)."""
+    from sitl.kernels import estimator_lane  # plain Python (no numba)
+
+    a = estimation.record_arrays(t_us, qt, qe, wt, we)
+    a["est_att_err_deg"] = estimator_lane.attitude_errors_deg(qt, qe)
+    return a
 
 
 def side_for(spec: RunSpec) -> type[InProcessSide]:

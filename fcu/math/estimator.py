@@ -30,7 +30,7 @@ Plain floats on the per-sample path (no numpy); one ``update`` per IMU sample, b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from fcu.math.quat import Quat, quat_to_mat
 from fcu.math.units import DEG, G0
@@ -515,12 +515,48 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
-def initial_state(g: float) -> tuple:
-    """The estimator's state before its first sample (``update_state``): (q, b_hat, rate,
-    t_us of the last accepted sample, whether there is one, aligned, low-passed |a| (m/s^2,
-    starting at g), the alignment accumulator)."""
+#: The event counters in a state tuple's health part (``update_state``), in
+#: EstimatorCounters' field order (C_* their indices).
+COUNTERS = tuple(f.name for f in fields(EstimatorCounters))
+C_SAMPLES, C_REJ_GYRO = COUNTERS.index("samples"), COUNTERS.index("rejected_gyro")
+C_REJ_ACCEL, C_REJ_MAG = COUNTERS.index("rejected_accel"), COUNTERS.index("rejected_mag")
+C_MAG_DISAGREE, C_GAPS = COUNTERS.index("mag_disagree"), COUNTERS.index("gaps")
+C_BACKWARDS, C_REPEATED = COUNTERS.index("time_backwards"), COUNTERS.index("time_repeated")
+C_CLIPPED, C_FROZEN = COUNTERS.index("gyro_clipped"), COUNTERS.index("gyro_frozen")
+C_GATED, C_DISAGREE = COUNTERS.index("accel_gated"), COUNTERS.index("accel_disagree")
+C_RESETS = COUNTERS.index("resets")
+NO_COUNTS = (0,) * len(COUNTERS)
+
+
+def bump(c: tuple[int, ...], i: int) -> tuple[int, ...]:
+    """The 13 counters c (COUNTERS; a test checks there are 13) with counter i one up (no
+    tuple slicing: i need not be a compile-time constant in the compiled SITL)."""
+    return (c[0] + (i == 0), c[1] + (i == 1), c[2] + (i == 2), c[3] + (i == 3),
+            c[4] + (i == 4), c[5] + (i == 5), c[6] + (i == 6), c[7] + (i == 7),
+            c[8] + (i == 8), c[9] + (i == 9), c[10] + (i == 10), c[11] + (i == 11),
+            c[12] + (i == 12))
+
+
+def cleared_state(g: float, counts: tuple[int, ...]) -> tuple:
+    """The estimator's state before its first sample, keeping the event counts ``counts``
+    (AttitudeEstimator._clear): (q, b_hat, rate, t_us of the last accepted sample, whether
+    there is one, aligned, low-passed |a| (m/s^2, starting at g), the alignment accumulator,
+    the health: (counters, degraded until t_us, identical gyro samples in a row, the last
+    gyro (rad/s), whether there is one, accel-disagreement time (s), accel_disagree))."""
     return ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, False, False, g,
-            ALIGN_START)
+            ALIGN_START, (counts, -1, 0, (0.0, 0.0, 0.0), False, 0.0, False))
+
+
+def initial_state(g: float) -> tuple:
+    """The state of a new estimator (``cleared_state`` with no events counted)."""
+    return cleared_state(g, NO_COUNTS)
+
+
+def state_degraded(st: tuple, frozen_n: int) -> bool:
+    """AttitudeEstimator.degraded of a state tuple: the gyro clipped within the hold, or
+    frozen_n identical samples in a row."""
+    hl = st[8]
+    return (st[4] and st[3] < hl[1]) or hl[2] >= frozen_n
 
 
 def update_state(st: tuple, t_us: int, gx: float, gy: float, gz: float, has_a: bool,
@@ -528,36 +564,97 @@ def update_state(st: tuple, t_us: int, gx: float, gy: float, gz: float, has_a: b
                  mz: float, k: tuple[float, ...], km: tuple[float, ...]) -> tuple[tuple, bool]:
     """``AttitudeEstimator.update`` on a state tuple (``initial_state``), for the compiled
     SITL: the same policy (time order, range checks, alignment, the dt clamp, ``advance``,
-    the reset when the quaternion leaves its bounds) without the event counters and the
-    health flags (clipping, frozen gyro, accel disagreement: they change no estimate).
-    Returns (the state, True when the estimate advanced); tests/unit/test_estimator_state.py
-    checks it against the class sample by sample."""
-    q, b, rate, t0, has_t, aligned, anorm, al = st
+    the reset when the quaternion leaves its bounds), the same event counters and health
+    flags (clipping, frozen gyro, accel disagreement). Returns (the state, True when the
+    estimate advanced); tests/unit/test_estimator_state.py checks it against the class
+    sample by sample."""
+    q, b, rate, t0, has_t, aligned, anorm, al, hl = st
+    cnt, deg_until, n_same, last, has_last, dis_t, disagree = hl
     if has_t and t_us <= t0:
-        return st, False
+        cnt = bump(cnt, C_BACKWARDS if t_us < t0 else C_REPEATED)
+        return (q, b, rate, t0, has_t, aligned, anorm, al,
+                (cnt, deg_until, n_same, last, has_last, dis_t, disagree)), False
     if not in_range(gx, gy, gz, k[14]):
-        return st, False
+        return (q, b, rate, t0, has_t, aligned, anorm, al,
+                (bump(cnt, C_REJ_GYRO), deg_until, n_same, last, has_last, dis_t,
+                 disagree)), False
     if has_a and not in_range(ax, ay, az, k[15]):
         has_a = False
+        cnt = bump(cnt, C_REJ_ACCEL)
     if has_m and not mag_valid(mx, my, mz):
         has_m = False
+        cnt = bump(cnt, C_REJ_MAG)
+    clip = k[13]  # sensor health: clipping and frozen output (degrade, keep integrating)
+    if gx >= clip or gx <= -clip or gy >= clip or gy <= -clip or gz >= clip or gz <= -clip:
+        cnt = bump(cnt, C_CLIPPED)
+        deg_until = t_us + int(k[19])
+    if has_last and gx == last[0] and gy == last[1] and gz == last[2]:
+        n_same += 1
+        if n_same == k[20]:
+            cnt = bump(cnt, C_FROZEN)
+    else:
+        n_same = 0
+        last = (gx, gy, gz)
+        has_last = True
     if not has_t or not aligned:
         if has_a:
             al, ready = align_add(al, t_us, gx, gy, gz, ax, ay, az, has_m, mx, my, mz, km)
             if ready:
-                q, b, _ = align_finish(al, km)
+                q, b, mag_ok = align_finish(al, km)
+                if not mag_ok:
+                    cnt = bump(cnt, C_MAG_DISAGREE)
                 aligned = True
-        return (q, b, rate, t_us, True, aligned, anorm, al), False
+        return (q, b, rate, t_us, True, aligned, anorm, al,
+                (cnt, deg_until, n_same, last, has_last, dis_t, disagree)), False
     dt = (t_us - t0) * 1e-6
     if dt > k[16]:
+        cnt = bump(cnt, C_GAPS)
         dt = k[16]
-    q2, b2, rate2, anf, _, _, _, ok = advance(q, b, anorm, dt, gx, gy, gz, has_a,
-                                              (ax, ay, az), has_m, (mx, my, mz), k, km)
+    q2, b2, rate2, anf, wa, off, mag_used, ok = advance(q, b, anorm, dt, gx, gy, gz, has_a,
+                                                        (ax, ay, az), has_m, (mx, my, mz),
+                                                        k, km)
+    if has_a:
+        anorm = anf
+        if wa > 0.0:
+            if off:
+                dis_t += dt
+                if dis_t >= k[18] and not disagree:
+                    disagree = True
+                    cnt = bump(cnt, C_DISAGREE)
+            elif dis_t:
+                dis_t = 0.0
+                disagree = False
+        else:
+            cnt = bump(cnt, C_GATED)
+    if not mag_used:
+        cnt = bump(cnt, C_MAG_DISAGREE)
     if not ok:  # AttitudeEstimator.reset
-        return initial_state(k[4]), False
-    return (q2, b2, rate2, t_us, True, True, anf if has_a else anorm, al), True
+        return cleared_state(k[4], bump(cnt, C_RESETS)), False
+    return (q2, b2, rate2, t_us, True, True, anorm, al,
+            (bump(cnt, C_SAMPLES), deg_until, n_same, last, has_last, dis_t, disagree)), True
+
+
+def rotvec_between(qa: Quat, qb: Quat) -> Vec3:
+    """Rotation vector phi (rad, body of qa) with R_b = R_a exp(hat(phi)), for unit
+    quaternions qa, qb (w-first): the error z of (4.2) when qa is the truth, qb the estimate
+    (sitl.estimation's measurement error of a run on the estimator)."""
+    aw, ax, ay, az = qa
+    bw, bx, by, bz = qb
+    # conj(qa) (x) qb
+    w = aw * bw + ax * bx + ay * by + az * bz
+    x = aw * bx - ax * bw - (ay * bz - az * by)
+    y = aw * by - ay * bw - (az * bx - ax * bz)
+    z = aw * bz - az * bw - (ax * by - ay * bx)
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    k = 2.0 * math.atan2(n, w) / n
+    return (k * x, k * y, k * z)
 
 
 #: The functions the SITL's kernels compile (sitl.kernels.compiled registers each with numba).
 KERNELS = (correction, integrate, in_range, mag_valid, align_add, align_finish, mag_term,
-           advance, euler_to_quat, initial_state, update_state)
+           advance, euler_to_quat, rotvec_between, bump, cleared_state, initial_state,
+           state_degraded, update_state)

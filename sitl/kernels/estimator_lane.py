@@ -11,8 +11,9 @@ triad, the rotor phases) are the Imu's own, computed by sitl.imu when the batch 
 (sitl.campaign.batch), so the lane starts from the very numbers the reference runner's Imu
 starts from. What the lane leaves out changes no number the runner reports: the barometer
 (its stream is its own, so skipping it shifts no other draw), the last-value fields of the
-HIL_SENSOR sample, ``power_cycle`` (a run never power-cycles) and the estimator's event
-counters and health flags (``update_state`` says which).
+HIL_SENSOR sample and ``power_cycle`` (a run never power-cycles). The estimator's state
+carries its event counters and health flags too (``update_state``), for the summary of
+``sitl run`` (sitl.kernels.ticks.replay_estimator).
 
 The stand (sitl.estimation): ``stand`` flies EstimatorSide.stand's loop on the held state
 (the initial attitude, zero rate, motors off) until the estimator is aligned and the stand
@@ -122,17 +123,29 @@ def stand(ist: tuple, est: tuple, q: tuple[float, float, float, float], k0: int,
     """EstimatorSide.stand on the held attitude q (zero rate, motors off): sense every period
     (us) until t >= min_us, the estimator aligned and t on the grid (us); (IMU state,
     estimator state, the release time t0 in us, or -1 when t passed limit first)."""
+    ist, est, t, _ = stand_aligned(ist, est, q, k0, k1, imf, per, ek, em, period, grid,
+                                   min_us, limit)
+    return ist, est, t
+
+
+def stand_aligned(ist: tuple, est: tuple, q: tuple[float, float, float, float], k0: int,
+                  k1: int, imf: tuple[float, ...], per: tuple[int, int, int],
+                  ek: tuple[float, ...], em: tuple[float, ...], period: int, grid: int,
+                  min_us: int, limit: int) -> tuple[tuple, tuple, int, int]:
+    """``stand`` and the sensor time (us) of the sample after which the estimator was first
+    aligned (-1: never), the stand's ``align_s`` in the summary."""
     zero = (0.0, 0.0, 0.0)
     off = (0.0, 0.0, 0.0, 0.0)
     t = 0
-    aligned = False
+    aligned_at = -1
     while True:
-        if t >= min_us and aligned and t % grid == 0:
-            return ist, est, t
+        if t >= min_us and aligned_at >= 0 and t % grid == 0:
+            return ist, est, t, aligned_at
         if t > limit:
-            return ist, est, -1
+            return ist, est, -1, aligned_at
         ist, est, _ = sense(ist, est, t, q, zero, off, k0, k1, imf, per, ek, em)
-        aligned = aligned or est[5]
+        if aligned_at < 0 and est[5]:
+            aligned_at = t
         t += period
 
 
@@ -170,4 +183,4 @@ def attitude_errors_deg(qt: np.ndarray, qe: np.ndarray) -> np.ndarray:
 
 #: The functions the kernels compile (with sitl.imu's and fcu.math.estimator's; vec.mtv is
 #: registered here: the lane's specific force).
-KERNELS = (sense, stand, errors, mtv)
+KERNELS = (sense, stand, stand_aligned, errors, mtv)

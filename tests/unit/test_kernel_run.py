@@ -2,13 +2,15 @@
 
 For every kind of run in the kernels' scope (navigation random/bias/none, disturbances
 none/constant/random, both laws, several Ts and plant steps, motor lag, a run that diverges,
-runs stopped at once by a NaN or a spin above the limit), ``run_kernel`` and
-``sitl.runner.run`` return the same arrays, bit for bit (same keys, dtypes, shapes and
-bytes), and the same summary but for the wall time: with the compiled replay of the
-controller updates (sitl.kernels.ticks) and with the interpreted one (any controller side).
-Then the routing of ``--runner``: auto
-takes the kernel in scope and says why not otherwise, ``kernel`` out of scope is one line on
-stderr and exit 2, and a replay that disagrees with the kernel's history is an error.
+runs stopped at once by a NaN or a spin above the limit; and ``--nav estimator``: stands,
+Ts and plant steps with the IMU period below the step, both laws, disturbances, motor lag,
+a fast spin that clips the gyro), ``run_kernel`` and ``sitl.runner.run`` return the same
+arrays, bit for bit (same keys, dtypes, shapes and bytes), and the same summary but for the
+wall times (the stand info and the estimator's counters and flags included): with the
+compiled replay of the controller updates (sitl.kernels.ticks) and with the interpreted one
+(any controller side). Then the routing of ``--runner``: auto takes the kernel in scope and
+says why not otherwise, ``kernel`` out of scope is one line on stderr and exit 2, and a
+replay that disagrees with the kernel's history is an error.
 """
 
 from __future__ import annotations
@@ -46,11 +48,17 @@ def _same(ref: RunResult, ker: RunResult) -> None:
         b = ker.arrays[k]
         assert (b.dtype, b.shape) == (a.dtype, a.shape), k
         assert b.tobytes() == a.tobytes(), k
-    drop = ("wall_seconds", "runner")
-    assert {k: v for k, v in ker.summary.items() if k not in drop} == \
-        {k: v for k, v in ref.summary.items() if k not in drop}
+    assert _timeless(ker.summary) == _timeless(ref.summary)
     assert ker.outcome is ref.outcome
     assert ker.ellipse == ref.ellipse
+
+
+def _timeless(summary: dict[str, Any]) -> dict[str, Any]:
+    """A summary without its wall times (the run's, the stand's) and its runner."""
+    out = {k: v for k, v in summary.items() if k not in ("wall_seconds", "runner")}
+    if "stand" in out:
+        out["stand"] = {k: v for k, v in out["stand"].items() if k != "wall_seconds"}
+    return out
 
 
 def _spin_along_disturbance(spec: RunSpec, dps: float) -> RunSpec:
@@ -83,10 +91,38 @@ CASES: dict[str, Any] = {
 }
 
 
+def _est(**kw: Any) -> RunSpec:
+    kw.setdefault("stand_s", 0.6)
+    return _spec(nav="estimator", **kw)
+
+
+#: ``--nav estimator`` runs (sitl.runner.EstimatorSide): the stand, the IMU every period
+#: (gcd of the 1 ms gyro period and Ts: below the plant step at Ts 4.5 ms / 1 ms or a 2 ms
+#: step), the estimator's counters and flags in the summary.
+EST_CASES: dict[str, Any] = {
+    "estimator, robust, Ts 4 ms, 1 ms step": lambda: _est(ts_ms=(4.0,), plant_step_ms=1.0),
+    "estimator, geometric, random torque, 2 ms step": lambda: _est(
+        law="geometric", disturbance="random", plant_step_ms=2.0),
+    "estimator, Ts 4.5 ms, 0.5 ms step, constant torque, stand 1.3 s": lambda: _est(
+        ts_ms=(4.5,), plant_step_ms=0.5, disturbance="constant", stand_s=1.3),
+    "estimator, Ts 1 ms, 0.25 ms step, seed 5": lambda: _est(
+        ts_ms=(1.0,), plant_step_ms=0.25, duration_s=0.5, seed=5),
+    "estimator, Ts 4.5 ms, 1 ms step": lambda: _est(ts_ms=(4.5,), plant_step_ms=1.0),
+    "estimator, no stand asked (aligns first), acrobatic": lambda: _est(
+        stand_s=0.0, mode="acrobatic", ts_ms=(4.0,)),
+    "estimator, motor lag": lambda: replace(_est(), vehicle=replace(VEH, motor_tau_s=0.02)),
+    "estimator, fast spin (gyro clipped, accel gated, degraded)": lambda: replace(
+        _est(duration_s=0.8), Omega0=(math.radians(1990.0), 0.0, 0.0)),
+    "estimator, NaN from the start": lambda: replace(_est(), Omega0=(math.nan, 0.0, 0.0)),
+    "estimator, spin above the limit at once": lambda: replace(
+        _est(), Omega0=(math.radians(2500.0), 0.0, 0.0)),
+}
+
+
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("name", sorted(CASES) + sorted(EST_CASES))
 def test_the_kernel_run_is_the_reference_run(name: str) -> None:
-    spec = CASES[name]()
+    spec = (CASES | EST_CASES)[name]()
     assert kernel_run.runner_for(spec) == "kernel"
     assert kernel_run.compiled_replay_fits(spec)
     ref = run(spec)
@@ -106,6 +142,21 @@ def test_the_cases_cover_the_outcomes() -> None:
     assert outs["diverging (tiny gains)"].outcome.value == "DIVERGED"
 
 
+def test_the_estimator_cases_cover_its_summary() -> None:
+    """The estimator's counters and flags in the matrix are not all zero / False: the fast
+    spin clips the gyro (degraded) and gates the accel, every run learns a bias and
+    counts its samples."""
+    spin = run(EST_CASES["estimator, fast spin (gyro clipped, accel gated, degraded)"]())
+    est = spin.summary["estimator"]
+    assert est["degraded"] and est["counters"]["gyro_clipped"] > 0
+    assert est["counters"]["accel_gated"] > 0 and est["counters"]["samples"] > 0
+    calm = run(EST_CASES["estimator, robust, Ts 4 ms, 1 ms step"]())
+    assert not calm.summary["estimator"]["degraded"]
+    assert calm.summary["stand"]["align_s"] == 0.5
+    assert all(calm.summary["estimator"]["bias_dps"])
+    assert run(EST_CASES["estimator, NaN from the start"]()).outcome.value == "NAN"
+
+
 def test_auto_routes_out_of_scope_runs_to_the_reference_and_says_why() -> None:
     stick = _spec("stick")
     assert kernel_run.runner_for(stick, "auto") == "reference: 6 DOF / altitude hold"
@@ -118,9 +169,10 @@ def test_auto_routes_out_of_scope_runs_to_the_reference_and_says_why() -> None:
 
 
 @pytest.mark.parametrize("how", ["replay", "replay_compiled"])
-def test_a_replay_that_disagrees_with_the_kernel_is_an_error(how: str) -> None:
+@pytest.mark.parametrize("nav", ["random", "estimator"])
+def test_a_replay_that_disagrees_with_the_kernel_is_an_error(how: str, nav: str) -> None:
     replay = getattr(kernel_run, how)
-    spec = _spec(duration_s=0.3)
+    spec = _spec(duration_s=0.3, nav=nav, stand_s=0.6)
     _, hist = batch.fly_one(spec)
     with pytest.raises(kernel_run.KernelReplayError):
         replay(spec, hist[:-7])  # as if the kernel had stopped between updates
@@ -128,14 +180,15 @@ def test_a_replay_that_disagrees_with_the_kernel_is_an_error(how: str) -> None:
         replay(spec, hist[:-20])  # ... or at an update where the state is fine
     with pytest.raises(kernel_run.KernelReplayError):
         replay(spec, hist[:1])  # a one-sample history for a run that flies on
-    stopped = replace(spec, R0=(math.nan,) * 9)
-    hist[0, 0] = math.nan  # a full history that the reference loop stops at once
+    stopped = replace(spec, Omega0=(math.nan, 0.0, 0.0))
+    hist[0, 4] = math.nan  # a full history that the reference loop stops at once
     with pytest.raises(kernel_run.KernelReplayError):
         replay(stopped, hist)
 
 
-def test_the_compiled_replay_is_for_the_navigation_model_side_only() -> None:
-    assert not kernel_run.compiled_replay_fits(_spec(nav="estimator", stand_s=0.0))
+def test_the_compiled_replay_is_for_the_navigation_model_and_the_estimator() -> None:
+    assert kernel_run.compiled_replay_fits(_spec(nav="estimator", stand_s=0.0))
+    assert not kernel_run.compiled_replay_fits(_spec(nav="estimator", imu=True))
     assert not kernel_run.compiled_replay_fits(_spec("flip"))
     with pytest.raises(RunError, match="compiled replay"):
         kernel_run.replay_compiled(_spec("stick"), np.zeros((1, 7)))
