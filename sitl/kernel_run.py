@@ -12,9 +12,12 @@ commands, the applied rotor forces (clipped commands, or the exact first-order m
 of sitl.plant.rk4_step) and the disturbance torques are the reference run's; then
 sitl.runner.finish_run makes the summary. Two replays give the same Flight: ``replay`` in
 CPython drives whatever side sitl.runner.side_for gives; ``replay_compiled`` runs the
-navigation-model side (sitl.runner.InProcessSide on nav none/random/bias) in one compiled
-loop (sitl.kernels.ticks: the same functions, registered with numba), about 20x faster, and
-is the one ``run_kernel`` takes when it fits.
+navigation-model side (sitl.runner.InProcessSide on nav none/random/bias) or the estimator's
+(sitl.runner.EstimatorSide, nav estimator: its stand, the IMU and the estimator every
+period, the law at each Ts on the estimate, the stand and estimator info of the summary) in
+compiled loops (sitl.kernels.ticks: the same functions, registered with numba), 20-40x
+faster, and is the one ``run_kernel`` takes when it fits. The run's wall time starts after
+numba's one-time set-up (sitl.kernels.ticks.ready, like an import).
 
 Routing (``runner_for``): the kernel when every check of sitl.campaign.batch.unsupported
 passes (numba installed, a spec in the kernels' scope), else the reference runner; the

@@ -634,17 +634,19 @@ def update_state(st: tuple, t_us: int, gx: float, gy: float, gz: float, has_a: b
             (bump(cnt, C_SAMPLES), deg_until, n_same, last, has_last, dis_t, disagree)), True
 
 
+def error_quat(qa: Quat, qb: Quat) -> Quat:
+    """conj(qa) (x) qb (w-first): the rotation from qa to qb in qa's body frame."""
+    aw, ax, ay, az = qa
+    bw, bx, by, bz = qb
+    return (aw * bw + ax * bx + ay * by + az * bz, aw * bx - ax * bw - (ay * bz - az * by),
+            aw * by - ay * bw - (az * bx - ax * bz), aw * bz - az * bw - (ax * by - ay * bx))
+
+
 def rotvec_between(qa: Quat, qb: Quat) -> Vec3:
     """Rotation vector phi (rad, body of qa) with R_b = R_a exp(hat(phi)), for unit
     quaternions qa, qb (w-first): the error z of (4.2) when qa is the truth, qb the estimate
     (sitl.estimation's measurement error of a run on the estimator)."""
-    aw, ax, ay, az = qa
-    bw, bx, by, bz = qb
-    # conj(qa) (x) qb
-    w = aw * bw + ax * bx + ay * by + az * bz
-    x = aw * bx - ax * bw - (ay * bz - az * by)
-    y = aw * by - ay * bw - (az * bx - ax * bz)
-    z = aw * bz - az * bw - (ax * by - ay * bx)
+    w, x, y, z = error_quat(qa, qb)
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     n = math.sqrt(x * x + y * y + z * z)
@@ -656,5 +658,5 @@ def rotvec_between(qa: Quat, qb: Quat) -> Vec3:
 
 #: The functions the SITL's kernels compile (sitl.kernels.compiled registers each with numba).
 KERNELS = (correction, integrate, in_range, mag_valid, align_add, align_finish, mag_term,
-           advance, euler_to_quat, rotvec_between, bump, cleared_state, initial_state,
+           advance, euler_to_quat, error_quat, rotvec_between, bump, cleared_state, initial_state,
            state_degraded, update_state)

@@ -156,12 +156,7 @@ def errors(qt: tuple[float, float, float, float], qe: tuple[float, float, float,
     sitl.estimation.EstimationRecord.arrays' rate error, in their numpy order of operations;
     tests/unit/test_kernels_estimator.py checks the bits): the attitude error angle (deg)
     between the true qt and the estimated qe, and |we - wt| (deg/s)."""
-    aw, ax, ay, az = qt
-    bw, bx, by, bz = qe
-    c = aw * bw + ax * bx + ay * by + az * bz
-    vx = aw * bx - bw * ax - (ay * bz - az * by)
-    vy = aw * by - bw * ay - (az * bx - ax * bz)
-    vz = aw * bz - bw * az - (ax * by - ay * bx)
+    c, vx, vy, vz = fe.error_quat(qt, qe)
     n = math.sqrt(vx * vx + vy * vy + vz * vz)
     dx, dy, dz = we[0] - wt[0], we[1] - wt[1], we[2] - wt[2]
     return (math.degrees(2.0 * math.atan2(n, abs(c))),

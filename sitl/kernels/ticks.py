@@ -63,6 +63,13 @@ def _put(row, i, xs):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always")
+def _state(hist, k):  # pragma: no cover - compiled
+    """Plant sample k of a kernel history: q (w-first), Omega (rad/s), R (row-major)."""
+    q = (hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3])
+    return q, (hist[k, 4], hist[k, 5], hist[k, 6]), quat.quat_to_mat(q)
+
+
+@numba.njit(inline="always")
 def _lost(R, w, spin2):  # pragma: no cover - compiled
     """sitl.loop.state_lost's test: STOP_NAN_STATE, STOP_SPIN or STOP_NONE."""
     sR = 0.0
@@ -145,9 +152,7 @@ def replay(hist, n, ts_us, h_us, n_steps, kind, k0, k1, kappa, chim, Rd, Wd, dWd
     while k < n_steps:
         if k >= n:
             return m, -1, k  # the history ends before this update: a disagreement
-        q = (hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3])
-        w = (hist[k, 4], hist[k, 5], hist[k, 6])
-        R = quat.quat_to_mat(q)
+        q, w, R = _state(hist, k)
         t = k * h_us
         code = _lost(R, w, spin2)
         if code != STOP_NONE:
@@ -214,9 +219,7 @@ def replay_estimator(hist, n, ts_us, h_us, n_steps, period, t0, ist, est, ik0, i
     while k < n_steps:
         if k >= n:
             return m, n_est, -1, k, est
-        q = (hist[k, 0], hist[k, 1], hist[k, 2], hist[k, 3])
-        w = (hist[k, 4], hist[k, 5], hist[k, 6])
-        R = quat.quat_to_mat(q)
+        q, w, R = _state(hist, k)
         t = k * h_us
         code = _lost(R, w, spin2)
         if code != STOP_NONE:
