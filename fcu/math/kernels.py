@@ -153,4 +153,28 @@ def controls(f0: float, f1: float, f2: float, f3: float, fmax: float
 
 
 #: The functions the SITL compiles (sitl.kernels.compiled registers each with numba).
-KERNELS = (attitude_errors, geometric_torque, robust_mu, robust_torque, mix, controls)
+def control(Rb: Mat3, Ob: Vec3, Rd: Mat3, Wd: Vec3, dWd: Vec3, robust: bool, J: Mat3,
+            J_inv: Mat3, kR: float, kW: float, c: float, deltaR: float, deltaE: float,
+            a: float, thrust: float, fmax: float, k_rp: float, k_yaw: float
+            ) -> tuple[float, Vec3, Vec3, Vec3, tuple[float, float, float, float], bool,
+                       tuple[float, float, float, float], bool]:
+    """One controller update on the measurement (Rb, Ob rad/s) for the command (Rd, Omega_d,
+    dOmega_d): the errors (Table 3.1), the torque of the law (3.21) or, ``robust``, (4.13)
+    (N m), the quad-X mixer (rotor forces N, saturation) and the actuator commands (0..1),
+    in fcu.math.controller.AttitudeController.tick's order. Returns (Psi, eR, eW, M, F_mix,
+    saturated, u, ok); ok is False (forces and commands zero) for a non-finite thrust or
+    torque, which the mixer refuses (the callers halt the run with NAN)."""
+    Psi, eR, eW, al = attitude_errors(Rb, Ob, Rd, Wd, dWd)
+    if robust:
+        M = robust_torque(Ob, eR, eW, al, J, J_inv, kR, kW, c, deltaR, deltaE, a)
+    else:
+        M = geometric_torque(Ob, eR, eW, al, J, kR, kW)
+    zero = (0.0, 0.0, 0.0, 0.0)
+    if not (math.isfinite(thrust) and math.isfinite(M[0]) and math.isfinite(M[1])
+            and math.isfinite(M[2])):
+        return Psi, eR, eW, M, zero, False, zero, False
+    f0, f1, f2, f3, _, _, sat = mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
+    return Psi, eR, eW, M, (f0, f1, f2, f3), sat, controls(f0, f1, f2, f3, fmax), True
+
+
+KERNELS = (attitude_errors, geometric_torque, robust_mu, robust_torque, mix, controls, control)

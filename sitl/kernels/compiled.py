@@ -241,18 +241,12 @@ def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h
                 Ob = (w[0] + chi[0], w[1] + chi[1], w[2] + chi[2])
         if fresh:  # fcu.math.controller.AttitudeController.tick
             kR, kW, c, dR, dE, a = gains
-            Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
-            if robust:
-                M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
-            else:
-                M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
-            if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
-                    and np.isfinite(M[2])):
-                # the mixer refuses it: sitl.runner halts the run with NAN
+            u, ok = fk.control(Rb, Ob, Rd, Wd, dWd, robust, J, Ji, kR, kW, c, dR, dE, a, thrust,
+                               fmax, k_rp, k_yaw)[6:]
+            if not ok:  # the mixer refuses it: sitl.runner halts the run with NAN
                 return (q, w, F, F_cmd, dM, st, ist, est_st, t_rel, next_z, next_t, next_d, jd,
                         n_meas, k + 1, NAN, n_est)
-            f0, f1, f2, f3, _, _, _ = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-            F_cmd = sp.forces_of_controls(fk.controls(f0, f1, f2, f3, fmax), fmax)
+            F_cmd = sp.forces_of_controls(u, fmax)
     if table and t >= next_d:  # sitl.disturbance.Disturbance.at, kind random
         dM = (dtab[i, jd, 0], dtab[i, jd, 1], dtab[i, jd, 2])
         jd += 1

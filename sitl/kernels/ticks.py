@@ -89,16 +89,10 @@ def _tick(row, t, R, w, Rb, Ob, phi, chi, Rd, Wd, dWd, J, Ji, robust, kR, kW, c,
     of the true (R, w): the errors, the law (3.21)/(4.13), the mixer and the controls
     (fcu.math.controller.AttitudeController.tick), the actuator model; its COLUMNS into row.
     Returns (the rotor force commands F_cmd (N), False for a non-finite control)."""
-    Psi, eR, eW, al = fk.attitude_errors(Rb, Ob, Rd, Wd, dWd)
-    if robust:
-        M = fk.robust_torque(Ob, eR, eW, al, J, Ji, kR, kW, c, dR, dE, a)
-    else:
-        M = fk.geometric_torque(Ob, eR, eW, al, J, kR, kW)
-    if not (np.isfinite(thrust) and np.isfinite(M[0]) and np.isfinite(M[1])
-            and np.isfinite(M[2])):
+    Psi, eR, eW, M, Fm, sat, u, ok = fk.control(Rb, Ob, Rd, Wd, dWd, robust, J, Ji, kR, kW, c,
+                                                 dR, dE, a, thrust, fmax, k_rp, k_yaw)
+    if not ok:
         return (0.0, 0.0, 0.0, 0.0), False
-    f0, f1, f2, f3, _, _, sat = fk.mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-    u = fk.controls(f0, f1, f2, f3, fmax)
     Fc = sp.forces_of_controls(u, fmax)
     row[0] = t
     i = _put(row, 1, R)
@@ -111,7 +105,7 @@ def _tick(row, t, R, w, Rb, Ob, phi, chi, Rd, Wd, dWd, J, Ji, robust, kR, kW, c,
     i = _put(row, i, eW)
     row[i] = Psi
     i = _put(row, i + 1, M)
-    i = _put(row, i, (f0, f1, f2, f3))
+    i = _put(row, i, Fm)
     i = _put(row, i, u)
     row[i] = 1.0 if sat else 0.0
     _put(row, i + 1, Fc)
