@@ -1,5 +1,5 @@
 """``python -m sitl``: the same command line as the ``sitl`` console script."""
 
-from sitl.cli import main
+from sitl.cli import console
 
-raise SystemExit(main())
+console()

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import math
 import sys
@@ -607,5 +608,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def console() -> NoReturn:
+    """The ``sitl`` program (console script and ``python -m sitl``): ``main``, then exit.
+    Before exiting, the collector's objects are frozen (``gc.freeze``): the interpreter's
+    final collections would otherwise dispose of numba's compiled-code objects one by one,
+    0.2-0.35 s of a 1 s ``sitl run`` (benchmarks/README.md, "Whole processes"); the OS frees
+    the memory either way. ``main`` itself leaves the collector alone (tests call it)."""
+    code = main()
+    gc.freeze()
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+    console()
