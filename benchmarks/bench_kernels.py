@@ -258,22 +258,31 @@ def fcu_tick() -> dict[str, float]:
 
 
 _AB = """
-import sys, time
+import inspect, sys, time
+from dataclasses import replace
 import numpy as np
 import benchmarks.bench_kernels as b
 from sitl.campaign import batch as cb
 n, est = 128, sys.argv[1] == "est"
-imu = cb.LaneImu(gyro_noise=0.003, accel_noise=0.05, gyro_bias=(0.01, -0.005, 0.002),
-                 accel_bias=(0.05, 0.0, -0.02)) if est else None
 specs = b._specs(n, 5.0)
-cb.run_batch(specs[:2], threads=1, imu=imu)
 kc = cb.kernels()
-args = cb._inputs(specs, imu)["args"]
+new = "est_out" in inspect.signature(kc.fly_serial.py_func).parameters  # --nav estimator lanes
+imu = None
+if est and new:
+    specs = [replace(sp, nav="estimator") for sp in specs]
+elif est:  # a revision with the simple-IMU lanes (batch.LaneImu)
+    imu = cb.LaneImu(gyro_noise=0.003, accel_noise=0.05, gyro_bias=(0.01, -0.005, 0.002),
+                     accel_bias=(0.05, 0.0, -0.02))
+kw = {} if imu is None else {"imu": imu}
+cb.run_batch(specs[:2], threads=1, **kw)
+inp = cb._inputs(specs, **kw)
 best = 1e9
 for _ in range(5):
-    out_f, out_i = np.zeros((n, kc.NO)), np.zeros((n, 2), dtype=np.int64)
+    out_f = np.zeros((n, kc.NO))
+    out_i = np.zeros((n, 3 if new else 2), dtype=np.int64)
+    extra = (inp["est_out"],) if new else ()
     t0 = time.thread_time()
-    kc.fly_serial(*args, out_f, out_i, np.zeros((1, 7)), False)
+    kc.fly_serial(*inp["args"], out_f, out_i, np.zeros((1, 7)), False, *extra)
     best = min(best, time.thread_time() - t0)
 print(best / (n * 5000) * 1e9)
 """
