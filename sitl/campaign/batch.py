@@ -172,7 +172,7 @@ def _inputs(specs: Sequence[RunSpec]) -> dict[str, Any]:
     hf = min(cfg.hover_force, cfg.fmax)
     args = (lf, li, dtab, P, tuple(J), tuple(Ji), s0.law == "robust", float(HoverThrust(cfg).T),
             mixer.fmax, mixer._k_rp, mixer._k_yaw, hf, s0.spin_limit ** 2, h_us, n_steps,
-            period, stats.w0, *_estimator_constants(cfg), float(cfg.g))
+            period, stats.w0, *_estimator_constants(cfg))
     # est_out: every estimator update after the release (at most one per plant step)
     n_est = n_steps + 1 if li[:, K.I_EST].any() else 1
     return {"args": args, "stats": stats, "n": N, "n_steps": n_steps,

@@ -283,7 +283,7 @@ WAYS = 2
 
 @numba.njit(cache=True)
 def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-         n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep,
+         n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep,
          est_out):  # pragma: no cover - compiled
     """Lanes i .. i + n - 1 (n = 1 or WAYS = 2) flown together, sample by sample: their
     dependency chains (RK4 stages, the law) overlap in the core; each lane's arithmetic is
@@ -311,20 +311,20 @@ def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, sp
 
 @numba.njit(cache=True, parallel=True)
 def fly_lanes(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-              n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i,
+              n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i,
               est_out):  # pragma: no cover - compiled
     """Every lane of the batch, WAYS at a time (_fly), spread over the cores (prange)."""
     hist = np.zeros((1, 7))
     n = lf.shape[0]
     for m in prange((n + WAYS - 1) // WAYS):
         _fly(WAYS * m, min(WAYS, n - WAYS * m), lf, li, dtab, P, J, Ji, robust, thrust, fmax,
-             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f,
+             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f,
              out_i, hist, False, est_out)
 
 
 @numba.njit(cache=True)
 def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-               n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep,
+               n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep,
                est_out):  # pragma: no cover
     """Every lane, WAYS at a time (_fly) one after the other on this thread; ``keep``: lane
     0's history (q, Omega of every plant sample) into hist (n_steps + 1, 7), lane 0 flown
@@ -334,7 +334,7 @@ def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, sp
     while m < n:
         c = 1 if keep and m == 0 else min(WAYS, n - m)
         _fly(m, c, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, EM, IMF, PER, g, out_f, out_i, hist, keep and m == 0,
+             n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep and m == 0,
              est_out)
         m += c
 
