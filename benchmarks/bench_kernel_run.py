@@ -32,6 +32,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.bench_kernels import _best  # noqa: E402
 from fcu.vehicle import thesis_vehicle  # noqa: E402
 from sitl import kernel_run  # noqa: E402
 from sitl import scenarios as sc  # noqa: E402
@@ -63,12 +64,8 @@ def _timeless(s: dict[str, Any]) -> dict[str, Any]:
 
 
 def _best_cpu(f: Callable[[], Any], repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.thread_time()
-        f()
-        best = min(best, time.thread_time() - t0)
-    return best
+    """The least thread CPU time (s) of repeats calls of f (bench_kernels' timer)."""
+    return _best(f, repeats, time.thread_time)
 
 
 def main() -> None:

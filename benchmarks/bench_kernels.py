@@ -68,12 +68,13 @@ def _specs(n: int, duration_s: float, seed: int = 0) -> list[Any]:
     return out
 
 
-def _best(f: Any, repeat: int) -> float:
+def _best(f: Any, repeat: int, clock: Any = time.perf_counter) -> float:
+    """The least time (s, by clock) of repeat calls of f."""
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         f()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 

@@ -36,6 +36,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.bench_kernels import _best  # noqa: E402
 from fcu.math.so3 import rodrigues  # noqa: E402
 from fcu.vehicle import thesis_vehicle  # noqa: E402
 from sitl import estimation  # noqa: E402
@@ -45,15 +46,6 @@ from sitl.runner import run  # noqa: E402
 from sitl.scenarios import Options, get  # noqa: E402
 
 VEH = thesis_vehicle()
-
-
-def _best(f: Any, repeat: int, clock: Any = time.perf_counter) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = clock()
-        f()
-        best = min(best, clock() - t0)
-    return best
 
 
 def single(duration_s: float) -> dict[str, Any]:

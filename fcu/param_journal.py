@@ -286,15 +286,7 @@ class ParamStore:
         return self._fd
 
     def _fsync_dir(self) -> None:
-        directory = self.path.parent if str(self.path.parent) else Path(".")
-        try:
-            dfd = os.open(directory, os.O_RDONLY)
-        except OSError:
-            return
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
+        paramfile.fsync_dir(self.path.parent if str(self.path.parent) else Path("."))
 
     def _write_batch(self, batch: list[tuple[int, dict[str, float], bool]]) -> None:
         status: list[tuple[int, bool | None]] = []  # None: to be written

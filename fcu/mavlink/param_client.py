@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import struct
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -242,15 +242,7 @@ def upload(link: Link, values: Mapping[str, float], target: tuple[int, int] = (1
     current = {n: v for n, (v, _, _) in have.items()}
     if parameters.DESIGN_ID in values and (not have or parameters.DESIGN_ID in have):
         return _upload_design(s, rep, have, current, values, timeout_s, retries)
-    order = plan_order(current, values)
-    for name in order:
-        if have and name not in have:
-            rep.results.append(ParamResult(name, f32(values[name]),
-                                           reason="not a parameter of this fcu"))
-            continue
-        spec = parameters.BY_NAME.get(name)
-        ptype = have[name][1] if name in have else int(spec.ptype if spec else 9)
-        rep.results.append(_set_one(s, name, values[name], ptype, timeout_s, retries))
+    _set_each(s, rep, have, values, plan_order(current, values), timeout_s, retries)
     for i, r in enumerate(rep.results):  # a refusal may be an order effect: try once more
         changed_after = any(x.accepted for x in rep.results[i + 1:])
         if not r.accepted and r.echoed is not None and changed_after:
@@ -259,6 +251,21 @@ def upload(link: Link, values: Mapping[str, float], target: tuple[int, int] = (1
             again.attempts += r.attempts
             rep.results[i] = again if again.accepted else r
     return rep
+
+
+def _set_each(s: _Session, rep: UploadReport, have: Mapping[str, tuple[float, int, int]],
+              values: Mapping[str, float], names: Sequence[str], timeout_s: float,
+              retries: int) -> None:
+    """PARAM_SET each of names in turn (the fcu's own type when it listed the name, else the
+    table's); a name the fcu did not list is refused without asking. Results into rep."""
+    for name in names:
+        if have and name not in have:
+            rep.results.append(ParamResult(name, f32(values[name]),
+                                           reason="not a parameter of this fcu"))
+            continue
+        spec = parameters.BY_NAME.get(name)
+        ptype = have[name][1] if name in have else int(spec.ptype if spec else 9)
+        rep.results.append(_set_one(s, name, values[name], ptype, timeout_s, retries))
 
 
 def _upload_design(s: _Session, rep: UploadReport, have: Mapping[str, tuple[float, int, int]],
@@ -277,14 +284,7 @@ def _upload_design(s: _Session, rep: UploadReport, have: Mapping[str, tuple[floa
         rep.results.append(begin)
         return rep
     rest = {k: v for k, v in values.items() if k != parameters.DESIGN_ID}
-    for name in plan_order(current, rest):
-        if have and name not in have:
-            rep.results.append(ParamResult(name, f32(values[name]),
-                                           reason="not a parameter of this fcu"))
-            continue
-        spec = parameters.BY_NAME.get(name)
-        ptype = have[name][1] if name in have else int(spec.ptype if spec else 9)
-        rep.results.append(_set_one(s, name, values[name], ptype, timeout_s, retries))
+    _set_each(s, rep, have, values, plan_order(current, rest), timeout_s, retries)
     if rep.refused:
         _set_one(s, parameters.DESIGN_ID, 0, int32, timeout_s, retries)  # cancel
         rep.results.append(ParamResult(parameters.DESIGN_ID, float(did), reason=(

@@ -79,6 +79,12 @@ def write_atomic(path: str | Path, text: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    fsync_dir(directory)
+
+
+def fsync_dir(directory: str | Path) -> None:
+    """fsync a directory, so that a file created or renamed in it survives a power loss;
+    a directory that cannot be opened is left as it is (the file's own fsync still holds)."""
     try:
         dfd = os.open(directory, os.O_RDONLY)
     except OSError:

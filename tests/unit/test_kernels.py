@@ -32,6 +32,8 @@ from sitl.runner import run
 from tests.support import ENV, PY
 
 numba = pytest.importorskip("numba")
+from tests.unit.kernel_helpers import gauss_vec, jitted, plant_constants  # noqa: E402
+
 kc = cb.kernels()
 
 VEH = thesis_vehicle()
@@ -42,24 +44,14 @@ FAST = cc.DesignInfo.of(DesignChoice("super-acrobatic", "super-acrobatic", 0.336
                                      0.0118, "t"), VEH)
 
 
-def _jit(fn):
-    """A jitted wrapper that calls the plain function (compiled through register_jitable)."""
-    g = {"fn": fn}
-    exec("def call(*a):\n    return fn(*a)\n", g)  # noqa: S102 - a fixed, local wrapper
-    return numba.njit(g["call"])
-
-
-def _rng_vec(rng: random.Random, n: int, s: float = 1.0) -> tuple[float, ...]:
-    return tuple(rng.gauss(0.0, s) for _ in range(n))
-
-
 def test_fcu_kernels_compiled_equal_interpreted_bit_for_bit() -> None:
     rng = random.Random("kernels")
-    errs, geo, rob = _jit(fk.attitude_errors), _jit(fk.geometric_torque), _jit(fk.robust_torque)
-    mix, ctl = _jit(fk.mix), _jit(fk.controls)
+    errs, geo = jitted(fk.attitude_errors), jitted(fk.geometric_torque)
+    rob = jitted(fk.robust_torque)
+    mix, ctl = jitted(fk.mix), jitted(fk.controls)
     for _ in range(3000):
-        R, Rd = rodrigues(_rng_vec(rng, 3, 2.0)), rodrigues(_rng_vec(rng, 3, 2.0))
-        Om, Wd, dWd = _rng_vec(rng, 3, 3.0), _rng_vec(rng, 3), _rng_vec(rng, 3)
+        R, Rd = rodrigues(gauss_vec(rng, 3, 2.0)), rodrigues(gauss_vec(rng, 3, 2.0))
+        Om, Wd, dWd = gauss_vec(rng, 3, 3.0), gauss_vec(rng, 3), gauss_vec(rng, 3)
         e = fk.attitude_errors(R, Om, Rd, Wd, dWd)
         assert errs(R, Om, Rd, Wd, dWd) == e
         J = (0.012, 1e-4, -2e-4, 1e-4, 0.013, 3e-4, -2e-4, 3e-4, 0.021)
@@ -83,16 +75,13 @@ def test_fcu_kernels_compiled_equal_interpreted_bit_for_bit() -> None:
 @pytest.mark.parametrize("attitude_only", [True, False])
 def test_plant_step_compiled_equals_interpreted(lag: float, attitude_only: bool) -> None:
     veh = replace(VEH, motor_tau_s=lag) if lag else VEH
-    cfg = sp.PlantConfig.from_vehicle(veh, attitude_only=attitude_only)
-    plant = sp.Plant(cfg, 1000)
-    c = sp.step_constants(cfg, plant.h, plant.rotor_torque, plant.J_inv, plant._lag_half,
-                          plant._lag_full)
-    step = _jit(sp.rk4_step)
+    cfg, plant, c = plant_constants(veh, attitude_only)
+    step = jitted(sp.rk4_step)
     rng = random.Random("plant")
-    s = plant.initial_state(rodrigues(_rng_vec(rng, 3)), _rng_vec(rng, 3, 2.0))
+    s = plant.initial_state(rodrigues(gauss_vec(rng, 3)), gauss_vec(rng, 3, 2.0))
     for _ in range(500):
         F = tuple(rng.uniform(-1.0, 1.3 * cfg.fmax) for _ in range(4))
-        dM = _rng_vec(rng, 3, 0.01)
+        dM = gauss_vec(rng, 3, 0.01)
         nxt = sp.rk4_step(c, s.q, s.Omega, s.p, s.v, s.F, F, dM)
         assert step(c, s.q, s.Omega, s.p, s.v, s.F, F, dM) == nxt
         assert plant.step(s, F, dM) == nxt
@@ -110,7 +99,7 @@ def _ball_one_by_one(base: int, j0: int, radius: float) -> tuple[float, float, f
 
 
 def test_ball_draws_are_the_first_accepted_try() -> None:
-    ball = _jit(streams.in_ball)
+    ball = jitted(streams.in_ball)
     rng = random.Random("ball")
     k0, k1 = streams.stream_key("navigation:7")
     tries = []
@@ -126,7 +115,7 @@ def test_ball_draws_are_the_first_accepted_try() -> None:
 
 
 def test_streams_compiled_equal_interpreted() -> None:
-    nav, mix32 = _jit(streams.nav_errors), _jit(streams.mix32)
+    nav, mix32 = jitted(streams.nav_errors), jitted(streams.mix32)
     rng = random.Random("streams")
     for _ in range(2000):
         x = rng.getrandbits(32)

@@ -28,6 +28,7 @@ from sitl.runner import run
 numba = pytest.importorskip("numba")
 from sitl.campaign import batch as cb  # noqa: E402
 from sitl.campaign import execute as cx  # noqa: E402
+from tests.unit.kernel_helpers import jitted  # noqa: E402
 
 kc = cb.kernels()  # registers the functions with numba
 
@@ -38,10 +39,6 @@ INFO = cc.DesignInfo.of(DesignChoice("stable", "stable", 0.06243, 0.03433, 0.006
 CFG = PlantConfig.from_vehicle(VEH, attitude_only=True)
 
 
-def _jit(fn):
-    g = {"fn": fn}
-    exec("def call(*a):\n    return fn(*a)\n", g)  # noqa: S102 - a fixed, local wrapper
-    return numba.njit(g["call"])
 
 
 def _case(j: int, nav: str = "estimator", ts_us: int = 4000, dur: int = 1_000_000,
@@ -61,8 +58,8 @@ def _unit_q(rng: random.Random) -> tuple[float, float, float, float]:
 
 def test_imu_functions_compiled_equal_interpreted() -> None:
     rng = random.Random("imu-fns")
-    rn, pu, tr, vib, due = (_jit(si.read_normals), _jit(si.power_up), _jit(si.triad_read),
-                            _jit(si.vibration), _jit(si.due))
+    rn, pu, tr, vib, due = (jitted(si.read_normals), jitted(si.power_up), jitted(si.triad_read),
+                            jitted(si.vibration), jitted(si.due))
     k0, k1 = si.imu_key(7)
     spin = (1.0, -1.0, 1.0, -1.0)
     for n in range(2000):
@@ -87,8 +84,8 @@ def test_imu_functions_compiled_equal_interpreted() -> None:
 def test_estimator_functions_compiled_equal_interpreted() -> None:
     est = estimation.make_estimator()
     K, KM = tuple(float(x) for x in est._k), est._km
-    corr, integ, adv, mag, upd = (_jit(fe.correction), _jit(fe.integrate), _jit(fe.advance),
-                                  _jit(fe.mag_term), _jit(fe.update_state))
+    corr, integ, adv, mag, upd = (jitted(fe.correction), jitted(fe.integrate), jitted(fe.advance),
+                                  jitted(fe.mag_term), jitted(fe.update_state))
     rng = random.Random("est-fns")
     st = fe.initial_state(K[4])
     for n in range(3000):
@@ -122,7 +119,7 @@ def test_estimation_errors_are_the_records_bits() -> None:
     rng = random.Random("est-err")
     rec = estimation.EstimationRecord()
     rows = []
-    jit = _jit(el.errors)
+    jit = jitted(el.errors)
     for n in range(5000):
         qt = _unit_q(rng)
         d = tuple(rng.gauss(0.0, 10.0 ** rng.uniform(-6, -1)) for _ in range(4))

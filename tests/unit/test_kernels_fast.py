@@ -22,38 +22,26 @@ from sitl.kernels import trace
 
 numba = pytest.importorskip("numba")
 from sitl.campaign import batch as cb  # noqa: E402
+from tests.unit.kernel_helpers import gauss_vec, jitted, plant_constants  # noqa: E402
 
 kc = cb.kernels()
 VEH = thesis_vehicle()
 I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
-def _jit(fn):
-    g = {"fn": fn}
-    exec("def call(*a):\n    return fn(*a)\n", g)  # noqa: S102 - a fixed, local wrapper
-    return numba.njit(g["call"])
-
-
-def _vec(rng: random.Random, n: int, s: float = 1.0) -> tuple[float, ...]:
-    return tuple(rng.gauss(0.0, s) for _ in range(n))
-
-
 @pytest.mark.parametrize("lag", [0.0, 0.02])
 @pytest.mark.parametrize("attitude_only", [True, False])
 def test_diagonal_rk4_is_the_full_products(lag: float, attitude_only: bool) -> None:
     veh = replace(VEH, motor_tau_s=lag) if lag else VEH
-    cfg = sp.PlantConfig.from_vehicle(veh, attitude_only=attitude_only)
-    plant = sp.Plant(cfg, 1000)
-    c = sp.step_constants(cfg, plant.h, plant.rotor_torque, plant.J_inv, plant._lag_half,
-                          plant._lag_full)
+    cfg, plant, c = plant_constants(veh, attitude_only)
     assert c[-1] == 1.0  # the thesis vehicle's J is diagonal
     full = (*c[:-1], 0.0)  # the same constants, every product formed
-    step = _jit(sp.rk4_step)
+    step = jitted(sp.rk4_step)
     rng = random.Random("diag")
-    s = plant.initial_state(rodrigues(_vec(rng, 3)), _vec(rng, 3, 3.0))
+    s = plant.initial_state(rodrigues(gauss_vec(rng, 3)), gauss_vec(rng, 3, 3.0))
     for _ in range(500):
         F = tuple(rng.uniform(-1.0, 1.3 * cfg.fmax) for _ in range(4))
-        dM = _vec(rng, 3, 0.01)
+        dM = gauss_vec(rng, 3, 0.01)
         ref = sp.rk4_step(full, s.q, s.Omega, s.p, s.v, s.F, F, dM)
         got = sp.rk4_step(c, s.q, s.Omega, s.p, s.v, s.F, F, dM)
         assert got == ref
@@ -104,14 +92,14 @@ def _full_errors(R: tuple[float, ...], Om: tuple[float, ...], Rd: tuple[float, .
 
 def test_errors_and_statistics_are_the_plain_reductions() -> None:
     rng = random.Random("fast-stats")
-    upd, errs = _jit(trace.update), _jit(trace.sample_errors)
+    upd, errs = jitted(trace.update), jitted(trace.sample_errors)
     naive0 = (math.nan, math.nan, math.nan, -math.inf, -math.inf, 0.0, -1.0, 1.0, -math.inf,
               -math.inf, -math.inf)
     for trial in range(40):
         n = 400
         hold = trial % 2 == 0
-        Rd = I3 if hold else rodrigues(_vec(rng, 3))
-        Wd = (0.0, 0.0, 0.0) if hold else _vec(rng, 3, 0.3)
+        Rd = I3 if hold else rodrigues(gauss_vec(rng, 3))
+        Wd = (0.0, 0.0, 0.0) if hold else gauss_vec(rng, 3, 0.3)
         assert trace.is_hold(Rd, Wd) == hold
         exists = trial % 5 != 4
         W11, W12, W22, r = 0.02, -0.007, 0.03, rng.uniform(1e-5, 1e-3)
@@ -119,7 +107,7 @@ def test_errors_and_statistics_are_the_plain_reductions() -> None:
         k_win = trace.window_start(w0, h_us, n - 1)
         ref, st, stc = naive0, trace.START, trace.START
         # a decaying error with noise, ties (repeated samples), a jump near pi, a NaN
-        phi, om = _vec(rng, 3, 2.0), _vec(rng, 3, 2.0)
+        phi, om = gauss_vec(rng, 3, 2.0), gauss_vec(rng, 3, 2.0)
         for k in range(n):
             a = math.exp(-k / 80.0)
             if k in (50, 51, 52):
