@@ -169,12 +169,22 @@ def control(Rb: Mat3, Ob: Vec3, Rd: Mat3, Wd: Vec3, dWd: Vec3, robust: bool, J: 
         M = robust_torque(Ob, eR, eW, al, J, J_inv, kR, kW, c, deltaR, deltaE, a)
     else:
         M = geometric_torque(Ob, eR, eW, al, J, kR, kW)
-    zero = (0.0, 0.0, 0.0, 0.0)
-    if not (math.isfinite(thrust) and math.isfinite(M[0]) and math.isfinite(M[1])
-            and math.isfinite(M[2])):
-        return Psi, eR, eW, M, zero, False, zero, False
-    f0, f1, f2, f3, _, _, sat = mix(thrust, M[0], M[1], M[2], fmax, k_rp, k_yaw)
-    return Psi, eR, eW, M, (f0, f1, f2, f3), sat, controls(f0, f1, f2, f3, fmax), True
+    ok = (math.isfinite(thrust) and math.isfinite(M[0]) and math.isfinite(M[1])
+          and math.isfinite(M[2]))
+    # A request the mixer refuses is mixed as zeros and its result zeroed: one return and
+    # no early exit, so the compiled lanes (sitl.kernels.compiled) flow through without a
+    # branch on tuples and vectorise across lanes.
+    if ok:
+        th, t0, t1, t2 = thrust, M[0], M[1], M[2]
+    else:
+        th = t0 = t1 = t2 = 0.0
+    f0, f1, f2, f3, _, _, sat = mix(th, t0, t1, t2, fmax, k_rp, k_yaw)
+    u = controls(f0, f1, f2, f3, fmax)
+    if not ok:
+        f0 = f1 = f2 = f3 = 0.0
+        sat = False
+        u = (0.0, 0.0, 0.0, 0.0)
+    return Psi, eR, eW, M, (f0, f1, f2, f3), sat, u, ok
 
 
 KERNELS = (attitude_errors, geometric_torque, robust_mu, robust_torque, mix, controls, control)

@@ -36,12 +36,23 @@ def rodrigues(phi: Sequence[float]) -> tuple[float, ...]:
     (the hot path's form): rotation by |phi| rad about phi/|phi|."""
     x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
     t2 = x * x + y * y + z * z
+    a, b = rodrigues_coeffs(t2)
+    return rodrigues_of(x, y, z, t2, a, b)
+
+
+def rodrigues_coeffs(t2: float) -> tuple[float, float]:
+    """Rodrigues' a = sin(t)/t and b = (1 - cos(t))/t^2 for t^2 = |phi|^2 (rad^2)."""
     if t2 < 1e-16:
-        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0  # Taylor terms: exact to rounding here
-    else:
-        t = math.sqrt(t2)
-        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-    # I + a K + b K^2 with K = hat(phi); K^2 = phi phi^T - t2 I
+        return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0  # Taylor terms: exact to rounding here
+    t = math.sqrt(t2)
+    return math.sin(t) / t, (1.0 - math.cos(t)) / t2
+
+
+def rodrigues_of(x: float, y: float, z: float, t2: float, a: float, b: float
+                 ) -> tuple[float, ...]:
+    """I + a K + b K^2 with K = hat(phi), K^2 = phi phi^T - t2 I (2.23), for phi = (x, y, z),
+    t2 = |phi|^2 and rodrigues_coeffs' (a, b): the products and sums only (the compiled
+    lanes take the sine and cosine apart and vectorise these)."""
     return (1.0 + b * (x * x - t2), -a * z + b * x * y, a * y + b * x * z,
             a * z + b * x * y, 1.0 + b * (y * y - t2), -a * x + b * y * z,
             -a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - t2))

@@ -84,7 +84,7 @@ for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fe.KERNELS,
            *si.KERNELS, *estimator_lane.KERNELS, si.baro_read, navigation.isa_pressure_hpa,
            navigation.isa_temperature_c, sp.rk4_step,
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,
-           so3.rodrigues):
+           so3.rodrigues, so3.rodrigues_coeffs, so3.rodrigues_of):
     register_jitable(_f)
 
 #: Lane outcome codes (out_i[:, 4]).

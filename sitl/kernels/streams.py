@@ -77,13 +77,15 @@ def cube(base: int, j: int) -> tuple[float, float, float, bool]:
     return x, y, z, x * x + y * y + z * z <= 1.0
 
 
-def in_ball(base: int, j0: int, radius: float) -> tuple[float, float, float]:
-    """A point uniform in the ball |x| <= radius, from draws j0, j0 + 1, ... of base: the
-    first of the tries t = 0, 1, ... (draws j0 + 3 t ...) that lies in the unit ball."""
-    # The first three tries at once, the first accepted one picked by 0 / 1 weights: no
-    # branch on each try's coin flip (a rejection has probability 1 - pi/6 = 0.48), which
-    # the compiled loop would mispredict half the time. Exact: one weight is 1.0, the
-    # others 0.0, and x + 0 * y == x for the finite, nonzero or +0.0 coordinates here.
+def in_ball3(base: int, j0: int, radius: float) -> tuple[float, float, float, bool]:
+    """in_ball's first three tries (draws j0 .. j0 + 8): the first that lies in the unit ball,
+    scaled by radius, and whether one did (False: all three rejected, 11 %, and the point is
+    not used)."""
+    # The three tries at once, the first accepted one picked by 0 / 1 weights: no branch on
+    # each try's coin flip (a rejection has probability 1 - pi/6 = 0.48), which the compiled
+    # loop would mispredict half the time, and the compiled lanes vectorise. Exact: one
+    # weight is 1.0, the others 0.0, and x + 0 * y == x for the finite, nonzero or +0.0
+    # coordinates here.
     x0, y0, z0, a0 = cube(base, j0)
     x1, y1, z1, a1 = cube(base, j0 + 3)
     x2, y2, z2, a2 = cube(base, j0 + 6)
@@ -92,9 +94,16 @@ def in_ball(base: int, j0: int, radius: float) -> tuple[float, float, float]:
     m1 = n0 * (a1 * 1.0)
     n1 = n0 - m1
     m2 = n1 * (a2 * 1.0)
-    if n1 - m2 == 0.0:  # one of them accepted (all three rejected: 11 %)
-        return (radius * (m0 * x0 + m1 * x1 + m2 * x2), radius * (m0 * y0 + m1 * y1 + m2 * y2),
-                radius * (m0 * z0 + m1 * z1 + m2 * z2))
+    return (radius * (m0 * x0 + m1 * x1 + m2 * x2), radius * (m0 * y0 + m1 * y1 + m2 * y2),
+            radius * (m0 * z0 + m1 * z1 + m2 * z2), n1 - m2 == 0.0)
+
+
+def in_ball(base: int, j0: int, radius: float) -> tuple[float, float, float]:
+    """A point uniform in the ball |x| <= radius, from draws j0, j0 + 1, ... of base: the
+    first of the tries t = 0, 1, ... (draws j0 + 3 t ...) that lies in the unit ball."""
+    x, y, z, ok = in_ball3(base, j0, radius)
+    if ok:
+        return (x, y, z)
     for t in range(3, 64):
         x, y, z, inside = cube(base, j0 + 3 * t)
         if inside:
@@ -135,4 +144,4 @@ def nav_errors(kind: int, k0: int, k1: int, n: int, kappa_max: float, chi_max: f
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (mix32, base_word, unit, cube, in_ball, direction, nav_errors)
+KERNELS = (mix32, base_word, unit, cube, in_ball3, in_ball, direction, nav_errors)

@@ -101,20 +101,33 @@ def below(y: float, x: float, ym: float, xm: float) -> bool:
     return cross < -MARGIN * ((abs(y) + abs(x)) * (abs(ym) + abs(xm)))
 
 
-def raise_max(m: float, my: float, mx: float, y: float, x: float
+def may_raise(m: float, my: float, mx: float, y: float, x: float) -> bool:
+    """Whether the sample (y, x) may raise the maximum m of (my, mx): raise_max needs its
+    angle (not for a NaN maximum, nor for a sample below it by more than MARGIN)."""
+    return m == m and (m == -INF or not below(y, x, my, mx))
+
+
+def raise_max(m: float, my: float, mx: float, y: float, x: float, e: float
               ) -> tuple[float, float, float]:
-    """nmax(m, theta(y, x) deg) with the (y, x) of the maximum; the atan2 only when the
-    sample may raise the maximum."""
-    if m != m:
-        return m, my, mx
-    if m != -INF and below(y, x, my, mx):
-        return m, my, mx
-    e = math.atan2(y, x) * RAD2DEG
-    if e != e:
-        return NAN, y, x
-    if e > m:
-        return e, y, x
-    return m, my, mx
+    """nmax(m, e) with the (y, x) of the maximum, e = theta(y, x) deg; e is read only where
+    may_raise(m, my, mx, y, x) (elsewhere it may be any number)."""
+    if not may_raise(m, my, mx, y, x):
+        r, ry, rx = m, my, mx
+    elif e != e:
+        r, ry, rx = NAN, y, x
+    elif e > m:
+        r, ry, rx = e, y, x
+    else:
+        r, ry, rx = m, my, mx
+    return r, ry, rx
+
+
+def angle_needed(st: tuple[float, ...], k: int, y: float, x: float, exists: bool,
+                 in_win: bool) -> bool:
+    """Whether update_at reads the sample's angle theta = atan2(y, x) (the first sample, the
+    2-degree box of a design without an ellipse, a maximum it may raise)."""
+    return (k == 0 or not exists or may_raise(st[4], st[5], st[6], y, x)
+            or (in_win and may_raise(st[11], st[12], st[13], y, x)))
 
 
 def update(st: tuple[float, ...], k: int, y: float, x: float, nW: float, W11: float,
@@ -122,20 +135,29 @@ def update(st: tuple[float, ...], k: int, y: float, x: float, nW: float, W11: fl
            ) -> tuple[float, ...]:
     """The accumulator after plant sample k (|eR| = y, 1 - Psi = x, |eW| = nW rad/s; its
     ellipse coordinates are (|eR|, |eW|)) of a run with ellipse (W11, W12, W22, r, exists);
-    in_win: the final window has begun (k >= window_start)."""
+    in_win: the final window has begun (k >= window_start). theta's atan2 is taken only
+    where angle_needed says update_at reads it."""
+    e = 0.0
+    if angle_needed(st, k, y, x, exists, in_win):
+        e = math.atan2(y, x) * RAD2DEG
+    return update_at(st, k, y, x, e, nW, W11, W12, W22, r, exists, in_win)
+
+
+def update_at(st: tuple[float, ...], k: int, y: float, x: float, e: float, nW: float,
+              W11: float, W12: float, W22: float, r: float, exists: bool, in_win: bool
+              ) -> tuple[float, ...]:
+    """update with the sample's angle e = atan2(y, x) in degrees already taken where
+    angle_needed(st, k, y, x, exists, in_win) (e is read nowhere else): no call, no early
+    return, so the compiled lanes vectorise it across lanes."""
     (first, _, _, _, mx_R, mRy, mRx, mx_W, inside, last_out, win_in, wR, wRy, wRx, wW,
      wq) = st
     eW_dps = nW * RAD2DEG
     q = W11 * y * y + 2.0 * W12 * y * nW + W22 * nW * nW  # Ellipse.inside's rounding
     ins = exists and q <= r
-    if exists:
-        in_region = ins
-    else:
-        in_region = (math.atan2(y, x) * RAD2DEG <= SETTLE_BOX_DEG
-                     and eW_dps <= SETTLE_BOX_DEG)
+    in_region = ins if exists else (e <= SETTLE_BOX_DEG and eW_dps <= SETTLE_BOX_DEG)
     if k == 0:
-        first = math.atan2(y, x) * RAD2DEG
-    mx_R, mRy, mRx = raise_max(mx_R, mRy, mRx, y, x)
+        first = e
+    mx_R, mRy, mRx = raise_max(mx_R, mRy, mRx, y, x, e)
     mx_W = nmax(mx_W, eW_dps)
     if ins:
         inside += 1.0
@@ -144,7 +166,7 @@ def update(st: tuple[float, ...], k: int, y: float, x: float, nW: float, W11: fl
     if in_win:
         if not in_region:
             win_in = 0.0
-        wR, wRy, wRx = raise_max(wR, wRy, wRx, y, x)
+        wR, wRy, wRx = raise_max(wR, wRy, wRx, y, x, e)
         wW = nmax(wW, eW_dps)
         wq = nmax(wq, q)
     return (first, y, x, eW_dps, mx_R, mRy, mRx, mx_W, inside, last_out, win_in, wR, wRy, wRx,
@@ -160,4 +182,5 @@ def finish(st: tuple[float, ...]) -> tuple[float, ...]:
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (nmax, is_hold, sample_errors, window_start, below, raise_max, update, finish)
+KERNELS = (nmax, is_hold, sample_errors, window_start, below, may_raise, raise_max,
+           angle_needed, update, update_at, finish)

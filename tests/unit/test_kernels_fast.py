@@ -153,9 +153,18 @@ def test_below_is_conservative_near_ties_and_at_pi() -> None:
     # around pi / 2 and pi
     for t, tm in ((math.pi / 2 - 1e-15, math.pi / 2 + 1e-15), (math.pi - 1e-12, math.pi)):
         assert not trace.below(math.sin(t), math.cos(t), math.sin(tm), math.cos(tm))
-    m = trace.raise_max(-math.inf, 0.0, 1.0, math.sin(0.3), math.cos(0.3))
-    assert m[0] == math.atan2(math.sin(0.3), math.cos(0.3)) * trace.RAD2DEG
-    assert math.isnan(trace.raise_max(*m, math.nan, 1.0)[0])
+    y, x = math.sin(0.3), math.cos(0.3)
+    e = math.atan2(y, x) * trace.RAD2DEG
+    assert trace.may_raise(-math.inf, 0.0, 1.0, y, x)
+    m = trace.raise_max(-math.inf, 0.0, 1.0, y, x, e)
+    assert m == (e, y, x)
+    # a NaN sample takes its (NaN) angle and makes the maximum NaN, which then stays NaN
+    assert trace.may_raise(*m, math.nan, 1.0)
+    n = trace.raise_max(*m, math.nan, 1.0, math.nan)
+    assert math.isnan(n[0]) and not trace.may_raise(*n, y, x)
+    # a sample well below the maximum: its angle is not read (any number will do)
+    assert not trace.may_raise(*m, math.sin(0.1), math.cos(0.1))
+    assert trace.raise_max(*m, math.sin(0.1), math.cos(0.1), 1e300) == m
 
 
 def test_non_diagonal_inertia_and_a_moving_frame_take_the_general_path() -> None:
