@@ -62,6 +62,13 @@ def kernels() -> Any:
     return compiled
 
 
+@functools.cache
+def blocks() -> Any:
+    """The sitl.kernels.blocks module (needs numba: call after kernels() is not None)."""
+    from sitl.kernels import blocks as kb
+    return kb
+
+
 def unsupported(spec: RunSpec) -> str | None:
     """Why the kernels cannot run a spec (None: they can)."""
     if not spec.attitude_only or spec.altitude_hold:
@@ -263,12 +270,22 @@ def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0
     out_f = np.zeros((N, kc.NO))
     out_i = np.zeros((N, 3), dtype=np.int64)
     est_out = inp["est_out"]
-    if threads == 1 or N == 1:
-        kc.fly_serial(*inp["args"], out_f, out_i, np.zeros((1, 7)), False, est_out)
-    else:
-        if threads > 1:
-            kc.set_threads(threads)
-        kc.fly_lanes(*inp["args"], out_f, out_i, est_out)
+    args = inp["args"]
+    est = args[1][:, kc.I_EST] != 0
+    nav_lanes, est_lanes = np.flatnonzero(~est), np.flatnonzero(est)
+    serial = threads == 1 or N == 1
+    if not serial and threads > 1:
+        kc.set_threads(threads)
+    if len(nav_lanes):  # sitl.kernels.blocks: vectorised across lanes
+        kb = blocks()
+        block = kb.block_size(len(nav_lanes), 1 if serial else kc.numba.get_num_threads())
+        fly = kb.fly_blocks_serial if serial else kb.fly_blocks
+        fly(nav_lanes, block, *args[:kb.N_ARGS], out_f, out_i)
+    if len(est_lanes):
+        if serial:
+            kc.fly_serial(est_lanes, *args, out_f, out_i, np.zeros((1, 7)), False, est_out)
+        else:
+            kc.fly_lanes(est_lanes, *args, out_f, out_i, est_out)
     _check_stands(specs, out_i)
     return _rows(inp["stats"], out_f, out_i, est_out, inp["args"][1][:, kc.I_EST])
 
@@ -284,7 +301,7 @@ def fly_one(spec: RunSpec) -> tuple[dict[str, Any], np.ndarray]:
     out_i = np.zeros((1, 3), dtype=np.int64)
     hist = np.zeros((inp["n_steps"] + 1, 7))
     est_out = inp["est_out"]
-    kc.fly_serial(*inp["args"], out_f, out_i, hist, True, est_out)
+    kc.fly_serial(np.zeros(1, dtype=np.int64), *inp["args"], out_f, out_i, hist, True, est_out)
     _check_stands([spec], out_i)
     row = _rows(inp["stats"], out_f, out_i, est_out, inp["args"][1][:, kc.I_EST])[0]
     return row, hist[:int(out_i[0, 0])]

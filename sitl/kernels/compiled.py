@@ -64,7 +64,8 @@ def _cache_dir() -> str:
     h = hashlib.sha256()
     for m in (*_SOURCES,):
         h.update(Path(m.__file__ or "").read_bytes())
-    h.update(Path(__file__).read_bytes())
+    for f in sorted(Path(__file__).parent.glob("*.py")):  # this module, blocks.py, ...
+        h.update(f.read_bytes())
     h.update(numba.__version__.encode())
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
@@ -77,6 +78,12 @@ def _cache_dir() -> str:
 #: size every call is inlined into the loop: about 15 % less time per vehicle-step).
 INLINE_THRESHOLD = 20000
 llvm.set_option("", f"-inline-threshold={INLINE_THRESHOLD}")
+#: LLVM's limits on the run-time checks that a loop's arrays do not overlap (defaults 8 and
+#: 128): sitl.kernels.blocks' loops over lanes read and write a dozen arrays each, and
+#: vectorise only when these checks are allowed (four lanes per AVX2 instruction).
+MEMORY_CHECKS = 2000
+llvm.set_option("", f"-runtime-memory-check-threshold={MEMORY_CHECKS}")
+llvm.set_option("", f"-vectorize-memory-check-threshold={MEMORY_CHECKS}")
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
@@ -258,9 +265,10 @@ def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h
 
 
 @numba.njit(inline="always")
-def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
-    """Lane i's outputs from its state S after the run (sitl.loop.end_state_lost)."""
-    q, w, st, n_rec, outcome, n_est = S[0], S[1], S[5], S[14], S[15], S[16]
+def finish_lane(i, q, w, st, n_rec, outcome, n_est, spin2, out_f, out_i
+                ):  # pragma: no cover - compiled
+    """Lane i's outputs from its final q, Omega, statistics st, samples recorded, outcome and
+    estimation records (sitl.loop.end_state_lost)."""
     if outcome == RUNNING:
         if not (np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(q[2])
                 and np.isfinite(q[3]) and np.isfinite(w[0]) and np.isfinite(w[1])
@@ -276,19 +284,24 @@ def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
     out_i[i, 2] = n_est
 
 
+@numba.njit(inline="always")
+def _finish(i, S, spin2, out_f, out_i):  # pragma: no cover - compiled
+    """Lane i's outputs from its state S after the run (finish_lane)."""
+    finish_lane(i, S[0], S[1], S[5], S[14], S[15], S[16], spin2, out_f, out_i)
+
+
 #: Lanes flown together by one _fly call (their dependency chains overlap in the core; three
 #: or four together measured no faster than two, at twice the compile time).
 WAYS = 2
 
 
-@numba.njit(cache=True)
-def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
+@numba.njit(cache=True, error_model="numpy")
+def _fly(i, j, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
          n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep,
          est_out):  # pragma: no cover - compiled
-    """Lanes i .. i + n - 1 (n = 1 or WAYS = 2) flown together, sample by sample: their
+    """Lanes i and j (n = 2; n = 1: lane i alone) flown together, sample by sample: their
     dependency chains (RK4 stages, the law) overlap in the core; each lane's arithmetic is
     its own (the same bits alone or together). ``keep``: lane i's history into hist."""
-    j = i + n - 1
     La = _lane(i, lf, li, w0, h_us, n_steps)
     Lb = _lane(j, lf, li, w0, h_us, n_steps)
     Sa = _start(i, La, lf, hf, EK, EM, IMF, PER, n_steps)
@@ -309,37 +322,39 @@ def _fly(i, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, sp
         _finish(j, Sb, spin2, out_f, out_i)
 
 
-@numba.njit(cache=True, parallel=True)
-def fly_lanes(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-              n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i,
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def fly_lanes(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2,
+              h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i,
               est_out):  # pragma: no cover - compiled
-    """Every lane of the batch, WAYS at a time (_fly), spread over the cores (prange)."""
+    """The lanes ``lanes`` (indices into lf / li), WAYS at a time (_fly), spread over the
+    cores (prange)."""
     hist = np.zeros((1, 7))
-    n = lf.shape[0]
+    n = lanes.shape[0]
     for m in prange((n + WAYS - 1) // WAYS):
-        _fly(WAYS * m, min(WAYS, n - WAYS * m), lf, li, dtab, P, J, Ji, robust, thrust, fmax,
-             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f,
-             out_i, hist, False, est_out)
+        c = min(WAYS, n - WAYS * m)
+        _fly(lanes[WAYS * m], lanes[WAYS * m + c - 1], c, lf, li, dtab, P, J, Ji, robust,
+             thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF,
+             PER, out_f, out_i, hist, False, est_out)
 
 
-@numba.njit(cache=True)
-def fly_serial(lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-               n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep,
+@numba.njit(cache=True, error_model="numpy")
+def fly_serial(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2,
+               h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep,
                est_out):  # pragma: no cover
-    """Every lane, WAYS at a time (_fly) one after the other on this thread; ``keep``: lane
-    0's history (q, Omega of every plant sample) into hist (n_steps + 1, 7), lane 0 flown
-    alone (the single-vehicle loop)."""
-    n = lf.shape[0]
+    """The lanes ``lanes``, WAYS at a time (_fly) one after the other on this thread;
+    ``keep``: the first lane's history (q, Omega of every plant sample) into hist
+    (n_steps + 1, 7), that lane flown alone (the single-vehicle loop)."""
+    n = lanes.shape[0]
     m = 0
     while m < n:
         c = 1 if keep and m == 0 else min(WAYS, n - m)
-        _fly(m, c, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
-             n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep and m == 0,
-             est_out)
+        _fly(lanes[m], lanes[m + c - 1], c, lf, li, dtab, P, J, Ji, robust, thrust, fmax,
+             k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f,
+             out_i, hist, keep and m == 0, est_out)
         m += c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def history_trace(q_hist, w_hist, n, Rd_hist, Wd_hist, W11, W12, W22, r, exists, w0,
                   h_us):  # pragma: no cover - compiled
     """The trace accumulator of a recorded history (the reference runner's): rows 0..n-1 of

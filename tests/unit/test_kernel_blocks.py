@@ -1,0 +1,108 @@
+"""sitl.kernels.blocks (lanes flown in blocks, vectorised across lanes) against
+sitl.kernels.compiled's lane-by-lane loop (itself held to the reference runner by
+test_kernels.py): the same outputs to the bit, whatever the block size or the lanes' company,
+including the lanes that end early and the paths the vector stages hand to scalar passes."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from fcu.vehicle import thesis_vehicle  # noqa: E402
+from sitl.campaign import batch as cb  # noqa: E402
+from sitl.campaign import cases as cc  # noqa: E402
+from sitl.campaign.schema import DesignChoice  # noqa: E402
+from sitl.kernels import blocks as kb  # noqa: E402
+from sitl.kernels import compiled as kc  # noqa: E402
+
+VEH = thesis_vehicle()
+VID = cc.vehicle_id(VEH)
+STABLE = cc.DesignInfo.of(DesignChoice("stable", "stable", 0.06243, 0.03433, 0.006371, "t"),
+                          VEH)
+
+
+def _specs(n: int, dur_us: int = 400_000) -> list:
+    out = []
+    for i in range(n):
+        rng = random.Random(f"blocks:{i}")
+        rv, om = cc._axes_ic(rng.uniform(0.0, 170.0), rng.uniform(0.0, 300.0), rng)
+        out.append(cc.Case(STABLE, (4000, 1000, 2500, 10_000)[i % 4], "random-axes", rv, om,
+                           ("random", "bias", "none", "random")[i % 4], i,
+                           ("none", "constant", "random")[i % 3],
+                           ("robust", "robust", "robust")[i % 3], dur_us, 1000, 0.2,
+                           VID).spec(VEH))
+    return out
+
+
+def _fly_lanes(inp: dict, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    N = inp["n"]
+    out_f, out_i = np.zeros((N, kc.NO)), np.zeros((N, 3), dtype=np.int64)
+    kc.fly_serial(lanes, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, inp["est_out"])
+    return out_f, out_i
+
+
+def _fly_blocks(inp: dict, lanes: np.ndarray, block: int, parallel: bool = False
+                ) -> tuple[np.ndarray, np.ndarray]:
+    N = inp["n"]
+    out_f, out_i = np.zeros((N, kc.NO)), np.zeros((N, 3), dtype=np.int64)
+    fly = kb.fly_blocks if parallel else kb.fly_blocks_serial
+    fly(lanes, block, *inp["args"][:kb.N_ARGS], out_f, out_i)
+    return out_f, out_i
+
+
+def _same(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray],
+          lanes: np.ndarray) -> None:
+    assert np.array_equal(a[0][lanes], b[0][lanes], equal_nan=True)
+    assert np.array_equal(a[1][lanes], b[1][lanes])
+
+
+def _bad_inputs() -> dict:
+    """A batch whose lanes cover the stages' scalar passes and early ends: NaN and
+    diverging states, a request the mixer refuses (an infinite gain), a design without an
+    ellipse (the 2-degree box: every sample takes its angle), a tilted, moving command."""
+    inp = cb._inputs(_specs(12))
+    lf = inp["args"][0]
+    lf[1, kc.F_Q:kc.F_Q + 4] = math.nan
+    lf[3, kc.F_W] = math.radians(2500.0)  # above the spin limit at the first update
+    lf[5, kc.F_KR] = math.inf  # the law's torque is not finite: the mixer refuses it
+    lf[6, kc.F_EXISTS] = 0.0
+    lf[7, kc.F_RD:kc.F_RD + 9] = (0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # yaw 90 deg
+    lf[7, kc.F_WD:kc.F_WD + 3] = (0.0, 0.0, 0.3)
+    lf[9, kc.F_W] = 1e200  # overflows within the first step
+    return inp
+
+
+@pytest.mark.parametrize("block", [1, 3, 4, 5, 32])
+def test_blocks_fly_every_lane_as_the_lane_loop_does(block: int) -> None:
+    inp = _bad_inputs()
+    lanes = np.arange(inp["n"], dtype=np.int64)
+    ref = _fly_lanes(inp, lanes)
+    _same(_fly_blocks(inp, lanes, block), ref, lanes)
+    # the early ends happened, each to its own lane
+    assert ref[1][1, 1] == kc.NAN and ref[1][3, 1] == kc.DIVERGED
+    assert ref[1][5, 1] == kc.NAN and ref[1][9, 1] in (kc.NAN, kc.DIVERGED)
+    assert (ref[1][[0, 2, 4, 6, 7, 8, 10, 11], 1] == kc.RUNNING).all()
+
+
+def test_a_lane_is_the_same_in_any_company_and_on_both_cores() -> None:
+    inp = _bad_inputs()
+    lanes = np.arange(inp["n"], dtype=np.int64)
+    whole = _fly_blocks(inp, lanes, 32)
+    rng = np.random.default_rng(7)
+    for _ in range(3):  # a shuffled subset, in blocks of 4, 8 lanes over both threads
+        sub = rng.permutation(lanes)[:8]
+        _same(_fly_blocks(inp, sub, 4, parallel=True), whole, sub)
+
+
+def test_block_sizes_fill_every_thread_and_stay_in_four_lane_steps() -> None:
+    assert kb.block_size(1000, 2) == kb.BLOCK
+    assert kb.block_size(16, 2) == 8
+    assert kb.block_size(10, 2) == 8  # 5 per thread, rounded up to the AVX2 width
+    assert kb.block_size(1, 1) == 4
+    assert kb.block_size(16, 1) == 16
+
