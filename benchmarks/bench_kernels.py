@@ -259,7 +259,7 @@ def fcu_tick() -> dict[str, float]:
 
 
 _AB = """
-import inspect, sys, time
+import importlib.util, inspect, sys, time
 from dataclasses import replace
 import numpy as np
 import benchmarks.bench_kernels as b
@@ -267,7 +267,12 @@ from sitl.campaign import batch as cb
 n, est = 128, sys.argv[1] == "est"
 specs = b._specs(n, 5.0)
 kc = cb.kernels()
-new = "est_out" in inspect.signature(kc.fly_serial.py_func).parameters  # --nav estimator lanes
+params = inspect.signature(kc.fly_serial.py_func).parameters
+new = "est_out" in params  # --nav estimator lanes
+pre = (np.arange(n, dtype=np.int64),) if "lanes" in params else ()  # lane indices first
+kb = None  # the navigation lanes' blocks (sitl.kernels.blocks), where the tree has them
+if not est and importlib.util.find_spec("sitl.kernels.blocks") is not None:
+    from sitl.kernels import blocks as kb
 imu = None
 if est and new:
     specs = [replace(sp, nav="estimator") for sp in specs]
@@ -283,7 +288,10 @@ for _ in range(5):
     out_i = np.zeros((n, 3 if new else 2), dtype=np.int64)
     extra = (inp["est_out"],) if new else ()
     t0 = time.thread_time()
-    kc.fly_serial(*inp["args"], out_f, out_i, np.zeros((1, 7)), False, *extra)
+    if kb is not None:
+        kb.fly_blocks_serial(pre[0], kb.block_size(n, 1), *inp["args"][:kb.N_ARGS], out_f, out_i)
+    else:
+        kc.fly_serial(*pre, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, *extra)
     best = min(best, time.thread_time() - t0)
 print(best / (n * 5000) * 1e9)
 """
