@@ -12,9 +12,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog
 
 from fcu.math.mixer import QuadXMixer
 from fcu.math.sampling import ZeroOrderHold
@@ -147,26 +146,44 @@ def test_mix_is_the_plain_allocation_when_it_fits(T: float, M: np.ndarray) -> No
 
 
 def _thrust_range_lp(rp: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Independent reference (scipy linprog): the smallest and largest per-rotor offset t for
-    which some yaw fraction s in [0, 1] keeps every t + rp_i + s y_i in [0, Fmax]."""
-    A = np.vstack([np.column_stack([-np.ones(4), -y]), np.column_stack([np.ones(4), y])])
-    b = np.concatenate([rp, FMAX - rp])
-    bounds = [(None, None), (0.0, 1.0)]
-    lo = linprog([1.0, 0.0], A_ub=A, b_ub=b, bounds=bounds, method="highs")
-    hi = linprog([-1.0, 0.0], A_ub=A, b_ub=b, bounds=bounds, method="highs")
-    assert lo.success and hi.success
-    return float(lo.x[0]), float(hi.x[0])
+    """Independent reference: the smallest and largest per-rotor offset t for which some yaw
+    fraction s in [0, 1] keeps every t + rp_i + s y_i in [0, Fmax].
+
+    A two-variable linear program solved exactly by its vertices: t's feasible interval at
+    a given s is [L(s), U(s)] with L = max_i(-rp_i - s y_i) (convex) and U = min_i(Fmax -
+    rp_i - s y_i) (concave), so min L and max U over the feasible s lie at s = 0, s = 1 or
+    where two of the eight lines cross. (scipy's linprog was used here before; HiGHS called
+    the degenerate case infeasible where the scaled roll/pitch span exactly Fmax and the
+    feasible set is a segment: T = 0, M = (13, 1.2e-7, 1.2e-7).)"""
+    lo_c, up_c = -rp, FMAX - rp  # the lines a - s y_i
+    a = np.concatenate([lo_c, up_c])
+    b = np.concatenate([y, y])
+    cand = [0.0, 1.0]
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if b[i] != b[j]:
+                with np.errstate(over="ignore"):  # near-parallel lines: sc is +-inf, unused
+                    sc = (a[i] - a[j]) / (b[i] - b[j])
+                if 0.0 <= sc <= 1.0:
+                    cand.append(float(sc))
+    s = np.array(cand)
+    L = np.max(lo_c[None, :] - s[:, None] * y[None, :], axis=1)
+    U = np.min(up_c[None, :] - s[:, None] * y[None, :], axis=1)
+    ok = L <= U + 1e-9
+    assert ok.any()
+    return float(L[ok].min()), float(U[ok].max())
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-50.0, 50.0, allow_nan=False), st.one_of(torques, any_torques))
+@example(0.0, np.array((12.0, 1.192092896e-07, 1.192092896e-07)))  # roll/pitch span Fmax
 def test_priority_roll_pitch_then_thrust_then_yaw(T: float, M: np.ndarray) -> None:
     """The priority of the docstring, as properties of the output:
     1. roll/pitch: kept exactly when their allocation alone spans at most Fmax, otherwise
        scaled (same direction) so that they span exactly Fmax;
     2. thrust: as close to T as keeping the (scaled) roll/pitch allows with some yaw fraction
        s in [0, 1]: per-rotor collective = clip(T/4, t_lo, t_hi) with t_lo, t_hi from a
-       linear program (scipy linprog, tolerance 1e-6 N for the solver); yaw adds nothing to
+       linear program (solved exactly by its vertices, 1e-6 N of tolerance); yaw adds nothing to
        the thrust (its pattern +1 +1 -1 -1 sums to 0);
     3. yaw: achieved = s * requested with s in [0, 1]; if s < 1 a rotor that the yaw pushes
        further is already at its bound (s is the largest that fits)."""
