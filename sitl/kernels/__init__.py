@@ -10,6 +10,9 @@
   (fcu.math.kernels, sitl.plant.rk4_step, the streams, sitl.imu, the estimator) with
   ``register_jitable`` and builds the single-vehicle loop and the batched loop over lanes
   (``prange``). Import it only where the kernels are wanted: importing numba costs about 0.3 s.
+- ``sitl.kernels.blocks``: the navigation lanes (no estimator) flown in blocks, time outer and
+  lanes inner, each stage a loop over lanes of the same scalar functions, vectorised by LLVM
+  (SIMD), with the calls (atan2, sine, cosine) and rare paths in short scalar passes.
 - ``sitl.kernels.ticks``: the controller updates of a single-vehicle kernel run, recomputed
   compiled, from which sitl.kernel_run rebuilds the reference runner's result.
 - ``sitl.kernels.imu_compiled``: ``CompiledImu``, sitl.imu.Imu with its sample compiled (the

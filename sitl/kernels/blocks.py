@@ -21,8 +21,8 @@ taken out into short scalar passes over the lanes that need them:
 2. at a controller update (any lane due at this sample; lanes whose Ts differs are due at
    other samples): the state checks and the navigation draws (vector: streams.in_ball3,
    three rejection tries), then a scalar pass that ends lost lanes (NAN, DIVERGED), takes the
-   next update time (an integer division), redraws the 11 % of draws whose three tries were
-   all rejected (streams.in_ball) and takes Rodrigues' sine and cosine
+   next update time (an integer division), goes on with the 11 % of draws whose three tries
+   were all rejected (streams.in_ball_rest) and takes Rodrigues' sine and cosine
    (so3.rodrigues_coeffs), then the law, the mixer and the actuator model (vector:
    so3.rodrigues_of, fcu.math.kernels.control, sitl.plant.forces_of_controls); a refused
    request ends its lane (NAN);
@@ -201,7 +201,7 @@ def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, spin2, P, J, Ji, robust, thrus
         px, py, pz, ok1 = streams.in_ball3(b, 0, C[C_KAPPA, l])
         cx, cy, cz, ok2 = streams.in_ball3(b, streams.J_SECOND, C[C_CHI, l])
         NV[0, l], NV[1, l], NV[2, l], NV[3, l], NV[4, l], NV[5, l] = px, py, pz, cx, cy, cz
-        DUE[l] = (1 + lost + (4 if not (ok1 and ok2) else 0)) if due else 0
+        DUE[l] = (1 + lost + (0 if ok1 else 4) + (0 if ok2 else 8)) if due else 0
         nd += 1 if due else 0
     if nd == 0:
         return
@@ -220,8 +220,10 @@ def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, spin2, P, J, Ji, robust, thrus
         if kind == streams.NAV_RANDOM:
             if d >= 4:  # a three-try draw rejected: streams.in_ball's further tries
                 b = streams.base_word(I[I_K0, l], I[I_K1, l], K[K_NMEAS, l])
-                _put3(NV, 0, l, streams.in_ball(b, 0, C[C_KAPPA, l]))
-                _put3(NV, 3, l, streams.in_ball(b, streams.J_SECOND, C[C_CHI, l]))
+                if (d - 1) & 4:
+                    _put3(NV, 0, l, streams.in_ball_rest(b, 0, C[C_KAPPA, l]))
+                if (d - 1) & 8:
+                    _put3(NV, 3, l, streams.in_ball_rest(b, streams.J_SECOND, C[C_CHI, l]))
             t2 = NV[0, l] * NV[0, l] + NV[1, l] * NV[1, l] + NV[2, l] * NV[2, l]
             NV[6, l] = t2
             NV[7, l], NV[8, l] = so3.rodrigues_coeffs(t2)

@@ -12,7 +12,9 @@ through their own modules' globals) from their Python source, while the objects 
 stay the plain functions the interpreter runs. The loops below (and their per-lane pieces)
 are this module's own, compiled with ``cache=True`` and without fastmath (so LLVM neither
 reassociates nor fuses multiply-adds: IEEE operations in the source's order, the
-interpreter's bits).
+interpreter's bits), and with numpy's error model: a division by zero gives the IEEE
+infinity or NaN, which ends its lane (NAN), where Python's model would raise out of the
+whole batch (and keep the loops from vectorising).
 
 The on-disk cache lives in ``<NUMBA_CACHE_DIR or ~/.cache/so3_attitude/numba>/<tag>``, the tag
 a hash of every source file above: numba's own cache checks only this file's time stamp, not
@@ -22,7 +24,9 @@ Speed (benchmarks/README.md, "Compiled kernels"): every call is inlined into the
 inliner threshold raised, ``INLINE_THRESHOLD``), and ``WAYS`` lanes are flown together, one
 plant sample of each in turn (``_fly``): their latency-bound chains (the RK4 stages, the law,
 the mixer) overlap in the core, while each lane's arithmetic stays its own (the same bits alone
-or together, tests/unit/test_kernels.py).
+or together, tests/unit/test_kernels.py). The navigation lanes of a batch go faster still in
+sitl.kernels.blocks (vectorised across lanes); this module's loop flies the estimator lanes
+and the single vehicle.
 
 The loop is sitl.loop.simulate's with the InProcessSide (read them): at every plant step,
 the statistics of the sample, then at a controller update the state checks (NAN, DIVERGED),

@@ -104,6 +104,11 @@ def in_ball(base: int, j0: int, radius: float) -> tuple[float, float, float]:
     x, y, z, ok = in_ball3(base, j0, radius)
     if ok:
         return (x, y, z)
+    return in_ball_rest(base, j0, radius)
+
+
+def in_ball_rest(base: int, j0: int, radius: float) -> tuple[float, float, float]:
+    """in_ball after its first three tries were all rejected: tries 3, 4, ... (64 in all)."""
     for t in range(3, 64):
         x, y, z, inside = cube(base, j0 + 3 * t)
         if inside:
@@ -144,4 +149,4 @@ def nav_errors(kind: int, k0: int, k1: int, n: int, kappa_max: float, chi_max: f
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (mix32, base_word, unit, cube, in_ball3, in_ball, direction, nav_errors)
+KERNELS = (mix32, base_word, unit, cube, in_ball3, in_ball, in_ball_rest, direction, nav_errors)
