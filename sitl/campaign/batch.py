@@ -54,9 +54,13 @@ _KERNEL_DISTURBANCES = ("none", "constant", "random")
 
 @functools.cache
 def kernels() -> Any:
-    """The sitl.kernels.compiled module, or None when numba is not installed."""
+    """The sitl.kernels.compiled module, or None when numba is not installed. Imported once,
+    the collector paused and what the import made frozen (sitl.kernels.start)."""
+    from sitl.kernels import start
+
     try:
-        from sitl.kernels import compiled
+        with start.collector_paused(freeze=True):
+            from sitl.kernels import compiled
     except ImportError:
         return None
     return compiled

@@ -29,7 +29,7 @@ from fcu.math import estimator as fe
 from fcu.math import kernels as fk
 from fcu.math import quat, so3, vec
 from sitl import plant as sp
-from sitl.kernels import compiled, estimator_lane, streams
+from sitl.kernels import compiled, estimator_lane, start, streams
 
 #: How the replayed run ended: flown to the end, a non-finite state, |Omega| over the spin
 #: limit (sitl.loop.state_lost), a non-finite control (the mixer refuses it: sitl.runner's
@@ -246,10 +246,13 @@ def replay_estimator(hist, n, ts_us, h_us, n_steps, period, t0, ist, est, ik0, i
 
 
 def ready() -> None:
-    """numba's one-time set-up in this process (its CPU target: the numpy and BLAS support
-    it imports on the first call of any compiled function, about 0.4 s), done by calling
-    the smallest kernel here: afterwards a run's wall time is its own (sitl.kernel_run)."""
-    _clip(0.0, 1.0)
+    """numba's one-time set-up in this process (its CPU target: the numpy support it imports
+    on the first call of any compiled function, about 0.2 s), done by calling the smallest
+    kernel here, the collector paused and numba's BLAS probe answered without importing
+    scipy.linalg (sitl.kernels.start.first_dispatch): afterwards a run's wall time is its
+    own (sitl.kernel_run)."""
+    with start.first_dispatch():
+        _clip(0.0, 1.0)
 
 
 def buffers(n_updates: int, n: int) -> tuple[np.ndarray, np.ndarray]:

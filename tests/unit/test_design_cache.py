@@ -1,8 +1,9 @@
 """The design cache (sitl.design_cache): a warm entry gives the search's design exactly,
 without the optimiser; every input changes the key; a missing, corrupt, foreign or
 unwritable entry only costs a recomputation; an infeasible request is cached as such. And the
-processes that must not load scipy's optimiser or special functions do not: the fcu's flight
-configuration, and a warm ``sitl run stabilize``.
+processes that must not load scipy's optimiser, special functions or linear algebra (nor
+numpy.f2py, which scipy.linalg imports) do not: the fcu's flight configuration, and a warm
+``sitl run stabilize`` (numba's BLAS probe answered without scipy.linalg, sitl.kernels.start).
 """
 
 from __future__ import annotations
@@ -103,7 +104,8 @@ def test_an_infeasible_request_is_cached_as_such(cache: Path) -> None:
 _NO_SCIPY = """
 import json, sys
 {body}
-print(json.dumps([m for m in ("scipy.optimize", "scipy.special") if m in sys.modules]))
+print(json.dumps([m for m in ("scipy.optimize", "scipy.special", "scipy.linalg", "numpy.f2py")
+                  if m in sys.modules]))
 """
 _FCU = """
 from fcu.flight_config import FlightConfig
@@ -128,8 +130,8 @@ def _loaded(body: str, env: dict[str, str]) -> list[str]:
     return json.loads(r.stdout.splitlines()[-1])
 
 
-def test_the_fcu_and_a_warm_sitl_run_load_no_scipy_optimiser_or_special(tmp_path: Path
-                                                                         ) -> None:
+def test_the_fcu_and_a_warm_sitl_run_load_no_scipy_optimiser_special_or_linalg(
+        tmp_path: Path) -> None:
     env = ENV | {"XDG_CACHE_HOME": str(tmp_path)}  # a cold design cache; numba's stays warm
     assert _loaded(_FCU, env) == []
     assert "scipy.optimize" in _loaded(_SITL, env)  # cold: the search runs once

@@ -10,13 +10,15 @@ wall times (the stand info and the estimator's counters and flags included): wit
 compiled replay of the controller updates (sitl.kernels.ticks) and with the interpreted one
 (any controller side). Then the routing of ``--runner``: auto takes the kernel in scope and
 says why not otherwise, ``kernel`` out of scope is one line on stderr and exit 2, and a
-replay that disagrees with the kernel's history is an error.
+replay that disagrees with the kernel's history is an error. And numba's set-up in a fresh
+process (sitl.kernels.start) imports no scipy.linalg and leaves numba's BLAS as it was.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import subprocess
 from dataclasses import replace
 from typing import Any
 
@@ -30,6 +32,7 @@ from sitl import scenarios as sc
 from sitl.campaign import batch
 from sitl.disturbance import Disturbance
 from sitl.runner import RunError, RunResult, RunSpec, finish_run, run
+from tests.support import ENV, PY
 
 pytest.importorskip("numba")
 
@@ -247,3 +250,45 @@ def test_npz_outputs_are_the_same_on_both_runners(tmp_path: Any) -> None:
     for k in a.files:
         if k != "summary_json":
             assert a[k].tobytes() == b[k].tobytes(), k
+
+
+_SET_UP = """
+import json, sys
+import numba
+import numpy as np
+from sitl.kernels import start, ticks
+ticks.ready()
+from numba.np import arraymath
+out = {"linalg": "scipy.linalg" in sys.modules, "f2py": "numpy.f2py" in sys.modules,
+       "have_blas": arraymath._HAVE_BLAS, "installed": start.blas_installed()}
+
+@numba.njit
+def dot(a, b):
+    return np.dot(a, b)
+
+out["dot"] = float(dot(np.arange(4.0), np.arange(4.0)))
+out["linalg_after_dot"] = start.BLAS_MODULE in sys.modules
+print(json.dumps(out))
+"""
+_NUMBA_OWN = """
+import numba
+from numba.np import arraymath
+print(int(arraymath._HAVE_BLAS))
+"""
+
+
+def _child(code: str) -> str:
+    r = subprocess.run([PY, "-c", code], capture_output=True, text=True, env=ENV, timeout=300,
+                       check=False)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.splitlines()[-1]
+
+
+def test_numba_s_set_up_loads_no_scipy_linalg_and_keeps_its_blas() -> None:
+    """sitl.kernels.ticks.ready (sitl.kernels.start.first_dispatch) in a fresh process:
+    numba's target set up without importing scipy.linalg (nor numpy.f2py), its BLAS flag
+    what numba's own probe sets, and BLAS still there when compiled code asks for it."""
+    out = json.loads(_child(_SET_UP))
+    assert not out["linalg"] and not out["f2py"]
+    assert out["have_blas"] is out["installed"] is bool(int(_child(_NUMBA_OWN))) is True
+    assert out["dot"] == 14.0 and out["linalg_after_dot"]
