@@ -32,8 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from fcu.math.laws import Gains
-from fcu.mavlink import signing
-from fcu.mavlink.signing import add_key_arguments
+from fcu.mavlink.signing_keys import add_key_arguments, key_from_args
 from fcu.vehicle import Vehicle, VehicleError, load, thesis_vehicle
 from sitl.disturbance import KINDS as DIST_KINDS
 from sitl.estimation import STAND_S
@@ -466,7 +465,7 @@ def fly_scenario(args: argparse.Namespace, sc: Scenario, opts: Options, show_pro
         except bridge.BridgeError as exc:
             raise RunError(f"cannot fly {sc.name} over the link: {exc}") from None
     opt = bridge_options(args)
-    key = signing.key_from_args(args)  # SigningKeyError is a ValueError: exit 2
+    key = key_from_args(args)  # SigningKeyError is a ValueError: exit 2
     stop = bridge.StopFlag()
     stop.install()
     fcu_proc = None

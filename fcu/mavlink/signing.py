@@ -20,27 +20,29 @@ frames of the ``protected`` message ids (for the fcu: PARAM_SET, COMMAND_LONG, C
 SET_ATTITUDE_TARGET, MANUAL_CONTROL) are dropped and counted; other unsigned frames (sensor
 samples, parameter reads, heartbeats) pass.
 
-Keys (``load_key``): from a file (``--signing-key-file FILE``) or an environment variable whose
-*name* is given (``--signing-key-env VAR``), never from the command line itself. The text is 64
-hex digits (the raw 32-byte key) or a passphrase, hashed with SHA-256 as MAVProxy's
-``signing setup PASSPHRASE`` does. The key is never printed, logged or written to a tlog (only
-signatures travel); ``KeyInfo.fingerprint`` (first 8 hex digits of SHA-256 of the key) names
-it in logs.
+Keys: ``fcu.mavlink.signing_keys`` (``load_key``, the ``--signing-key-*`` flags), re-exported
+here.
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
-import os
-import stat
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from fcu.mavlink.signing_keys import (  # noqa: F401 - re-exported: signing's key API
+    KeyInfo,
+    SigningKeyError,
+    add_key_arguments,
+    fingerprint,
+    key_from_args,
+    key_from_text,
+    load_key,
+)
 
 EPOCH_2015 = 1_420_070_400  # 2015-01-01 00:00:00 UTC, Unix seconds
 ONE_MINUTE = 60 * 100_000  # in 10 us units
@@ -53,89 +55,9 @@ PROTECTED = frozenset({
     mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL})
 
 
-class SigningKeyError(ValueError):
-    """A signing key that cannot be loaded; the message is one line (never the key)."""
-
-
 def now_timestamp() -> int:
     """The signing timestamp of the wall clock now (10 us units since 2015-01-01 UTC)."""
     return max(0, (time.time_ns() // 10_000) - EPOCH_2015 * 100_000)
-
-
-def key_from_text(text: str) -> bytes:
-    """32-byte key from 64 hex digits, else SHA-256 of the passphrase (MAVProxy's rule)."""
-    s = text.strip()
-    if not s:
-        raise SigningKeyError("the signing key is empty")
-    if len(s) == 64:
-        try:
-            return bytes.fromhex(s)
-        except ValueError:
-            pass
-    return hashlib.sha256(s.encode("utf-8")).digest()
-
-
-def fingerprint(key: bytes) -> str:
-    """A name for a key that does not reveal it (8 hex digits)."""
-    return hashlib.sha256(b"fingerprint:" + key).hexdigest()[:8]
-
-
-@dataclass(frozen=True)
-class KeyInfo:
-    """A loaded key and where it came from (for logs: source and fingerprint only)."""
-
-    key: bytes
-    source: str
-    warning: str | None = None  # e.g. a key file readable by others
-
-    @property
-    def fingerprint(self) -> str:
-        return fingerprint(self.key)
-
-    def __repr__(self) -> str:  # never the key
-        return f"KeyInfo(source={self.source!r}, fingerprint={self.fingerprint})"
-
-
-def load_key(file: str | None = None, env: str | None = None) -> KeyInfo | None:
-    """The key from a file or a named environment variable (None when neither is given)."""
-    if file and env:
-        raise SigningKeyError("give either a signing key file or a signing key variable, not both")
-    if file:
-        p = Path(file)
-        try:
-            text = p.read_text()
-            mode = p.stat().st_mode
-        except OSError as exc:
-            raise SigningKeyError(f"signing key file {p}: cannot read ({exc.strerror})") from None
-        except UnicodeDecodeError:
-            raise SigningKeyError(f"signing key file {p}: not a text file") from None
-        warn = (f"signing key file {p} is readable by group or others (chmod 600 it)"
-                if mode & (stat.S_IRGRP | stat.S_IROTH) else None)
-        return KeyInfo(key_from_text(text), f"file {p}", warn)
-    if env:
-        text = os.environ.get(env)
-        if text is None:
-            raise SigningKeyError(f"signing key variable {env} is not set")
-        return KeyInfo(key_from_text(text), f"environment variable {env}")
-    return None
-
-
-def add_key_arguments(p: argparse.ArgumentParser, who: str) -> None:
-    """--signing-key-file / --signing-key-env on a command line."""
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--signing-key-file", metavar="FILE",
-                   help=f"MAVLink 2 signing: {who} signs what it sends and checks what it "
-                   "receives with the key in FILE (64 hex digits, or a passphrase hashed "
-                   "with SHA-256 as MAVProxy does)")
-    g.add_argument("--signing-key-env", metavar="VAR",
-                   help="the same, the key taken from environment variable VAR (the key "
-                   "itself never goes on the command line)")
-
-
-def key_from_args(args: argparse.Namespace) -> KeyInfo | None:
-    """The key the --signing-key-* flags name (SigningKeyError when it cannot be loaded)."""
-    return load_key(getattr(args, "signing_key_file", None),
-                    getattr(args, "signing_key_env", None))
 
 
 @dataclass

@@ -3,7 +3,8 @@ without the optimiser; every input changes the key; a missing, corrupt, foreign 
 unwritable entry only costs a recomputation; an infeasible request is cached as such. And the
 processes that must not load scipy's optimiser, special functions or linear algebra (nor
 numpy.f2py, which scipy.linalg imports) do not: the fcu's flight configuration, and a warm
-``sitl run stabilize`` (numba's BLAS probe answered without scipy.linalg, sitl.kernels.start).
+``sitl run stabilize`` (numba's BLAS probe answered without scipy.linalg, sitl.kernels.start),
+which loads no pymavlink either.
 """
 
 from __future__ import annotations
@@ -104,8 +105,7 @@ def test_an_infeasible_request_is_cached_as_such(cache: Path) -> None:
 _NO_SCIPY = """
 import json, sys
 {body}
-print(json.dumps([m for m in ("scipy.optimize", "scipy.special", "scipy.linalg", "numpy.f2py")
-                  if m in sys.modules]))
+print(json.dumps([m for m in {modules!r} if m in sys.modules]))
 """
 _FCU = """
 from fcu.flight_config import FlightConfig
@@ -123,9 +123,13 @@ assert json.loads(out.getvalue())["outcome"]
 """
 
 
-def _loaded(body: str, env: dict[str, str]) -> list[str]:
-    r = subprocess.run([PY, "-c", _NO_SCIPY.format(body=body)], capture_output=True, text=True,
-                       env=env, timeout=120, check=False)
+SCIPY = ("scipy.optimize", "scipy.special", "scipy.linalg", "numpy.f2py")
+
+
+def _loaded(body: str, env: dict[str, str], modules: tuple[str, ...] = SCIPY) -> list[str]:
+    """Which of ``modules`` a fresh process running ``body`` has imported."""
+    r = subprocess.run([PY, "-c", _NO_SCIPY.format(body=body, modules=modules)],
+                       capture_output=True, text=True, env=env, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.splitlines()[-1])
 
@@ -136,3 +140,5 @@ def test_the_fcu_and_a_warm_sitl_run_load_no_scipy_optimiser_special_or_linalg(
     assert _loaded(_FCU, env) == []
     assert "scipy.optimize" in _loaded(_SITL, env)  # cold: the search runs once
     assert _loaded(_SITL, env) == []  # warm: gains from the cache, TsMAX without scipy
+    # nor the MAVLink dialect, which only a run over the link needs (fcu.mavlink.signing_keys)
+    assert _loaded(_SITL, env, ("pymavlink",)) == []
