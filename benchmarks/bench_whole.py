@@ -44,7 +44,7 @@ NUMBA_DEFAULT = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=NUMBA_DEFAULT)
 
 _PHASES = r"""
-import json, time
+import json, sys, time
 t0 = time.perf_counter()
 from fcu.vehicle import thesis_vehicle
 from sitl import cli, kernel_run, scenarios
@@ -54,7 +54,10 @@ spec = scenarios.get("stabilize").plan(scenarios.Options(vehicle=thesis_vehicle(
 t2 = time.perf_counter()
 from sitl.campaign import batch
 batch.kernels()
+from sitl.kernels import ticks
 t3 = time.perf_counter()
+ticks.ready()
+t3b = time.perf_counter()
 _, hist = batch.fly_one(spec)
 t4 = time.perf_counter()
 _, hist = batch.fly_one(spec)
@@ -62,13 +65,21 @@ t5 = time.perf_counter()
 flight = kernel_run.replay_compiled(spec, hist)
 t6 = time.perf_counter()
 from sitl.runner import finish_run
-finish_run(spec, *flight)
+res = finish_run(spec, *flight)
 t7 = time.perf_counter()
+import contextlib, io
+from sitl.scenarios import ScenarioResult
+with contextlib.redirect_stdout(io.StringIO()):
+    cli._print_table(ScenarioResult("stabilize", [res], ["stabilize"]))
+t8 = time.perf_counter()
 print(json.dumps({"import sitl.cli and the scenarios": t1 - t0, "plan (design cache)": t2 - t1,
                   "import numba + the kernels": t3 - t2,
-                  "first fly_one (numba's first dispatch + the flight)": t4 - t3,
+                  "numba's first dispatch (ticks.ready: its target)": t3b - t3,
+                  "first fly_one (loading the kernel + the flight)": t4 - t3b,
                   "fly_one again (the flight alone)": t5 - t4,
-                  "compiled replay (first call)": t6 - t5, "finish_run": t7 - t6}))
+                  "compiled replay (first call)": t6 - t5, "finish_run": t7 - t6,
+                  "the table (rich)": t8 - t7,
+                  "scipy.linalg imported (1: yes)": float("scipy.linalg" in sys.modules)}))
 """
 
 

@@ -14,4 +14,7 @@
   compiled, from which sitl.kernel_run rebuilds the reference runner's result.
 - ``sitl.kernels.imu_compiled``: ``CompiledImu``, sitl.imu.Imu with its sample compiled (the
   lockstep plant's IMU, sitl.bridge).
+- ``sitl.kernels.start``: numba's one-time import and CPU-target set-up made cheaper (the
+  collector paused, numba's BLAS probe answered without importing scipy.linalg); no numba
+  import of its own.
 """
