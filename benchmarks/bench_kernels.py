@@ -115,7 +115,7 @@ def lanes(duration_s: float, sizes: list[int], ref_n: int) -> list[dict[str, Any
         specs = _specs(n, duration_s)
         inp_t = _best(lambda specs=specs: cb._inputs(specs), 1)
         for th in (1, ncores):
-            t = _best(lambda specs=specs, th=th: cb.run_batch(specs, threads=th), 2)
+            t = _best(lambda specs=specs, th=th: cb.run_batch(specs, threads=th), 5)
             rows.append({"what": f"kernels, {n} lanes, {th} thread(s)", "lanes": n,
                          "threads": th, "veh_s_per_s": n * duration_s / t,
                          "setup_share": inp_t / t,

@@ -11,6 +11,7 @@ arithmetic itself is fcu.math.kernels' (written once; the SITL compiles the same
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -18,6 +19,13 @@ from typing import Any, NamedTuple
 from fcu.design import bounds as design
 from fcu.math import kernels as kern
 from fcu.math.vec import EYE, ZERO, Mat3, Vec3, dot, inv_sym, m3, mv, v3
+
+
+@functools.lru_cache(maxsize=256)
+def _c_max(kR: float, kW: float, lambda_min: float, lambda_max: float) -> float:
+    """(3.49)'s bound on c for these gains and inertia bounds (a batch checks the same design
+    for each of its cases: computed once)."""
+    return float(design.c_limit(kR, kW, lambda_min, lambda_max))
 
 
 @dataclass(frozen=True)
@@ -34,7 +42,7 @@ class Gains:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} = {v!r}: gains must be finite and positive")
-        c_max = float(design.c_limit(self.kR, self.kW, lambda_min, lambda_max))
+        c_max = _c_max(self.kR, self.kW, lambda_min, lambda_max)
         if not self.c < c_max:
             raise ValueError(
                 f"c = {self.c:.6g} is outside (3.49): it must be below {c_max:.6g} "

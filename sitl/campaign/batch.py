@@ -160,14 +160,14 @@ def _inputs(specs: Sequence[RunSpec]) -> dict[str, Any]:
         lf[i, K.F_DR], lf[i, K.F_DE], lf[i, K.F_A] = b.deltaR, b.deltaE, b.a
         nav = Navigation(sp.nav, sp.problem.kappa_max, sp.problem.chi_max, sp.seed)
         lf[i, K.F_KAPPA], lf[i, K.F_CHI] = nav.kappa_max, nav.chi_max
-        dist = Disturbance(sp.disturbance, b.deltaR, sp.seed)
+        li[i, K.I_DIST] = K.DIST_HELD
         if sp.disturbance == "random":  # the draws Disturbance.at makes, in its order
+            dist = Disturbance(sp.disturbance, b.deltaR, sp.seed)
             for j in range(n_draws):
                 dtab[i, j] = dist.at(j * period)
             li[i, K.I_DIST] = K.DIST_TABLE
-        else:
-            lf[i, K.F_DM:K.F_DM + 3] = dist.at(0)
-            li[i, K.I_DIST] = K.DIST_HELD
+        elif sp.disturbance != "none":  # "none": zero (lf's zeros), no generator to seed
+            lf[i, K.F_DM:K.F_DM + 3] = Disturbance(sp.disturbance, b.deltaR, sp.seed).at(0)
         ell = designs[i][1]
         ellipses.append(ell)
         lf[i, K.F_W11], lf[i, K.F_W12], lf[i, K.F_W22] = ell.W11, ell.W12, ell.W22

@@ -38,6 +38,16 @@ compiled.fly_lanes.
 LLVM needs two options for these loops (set process-wide in compiled.py, next to its inliner
 threshold): it checks at run time that the block's arrays do not overlap, more checks than its
 defaults allow.
+
+Rules that keep a loop over lanes vectorised (each one was found by a loop that stayed
+scalar): the body calls no libm function and has no inner loop of unknown length; the
+functions it inlines have one return each, or branches whose results are floats (a branch that
+returns different tuples leaves a merge of aggregates that LLVM cannot widen: hence
+fcu.math.kernels.control's single return and trace.raise_max's form); a conditional store is
+an ``if`` around the store, never ``A[l] = x if c else A[l]`` (that read-modify-write kept the
+law's loop scalar, 3x slower); the jitted entry points use numpy's error model (Python's checks
+every division for zero and raises). The speed-up is then about 3x for the RK4 step and 2-3x
+for the law, less for the statistics (benchmarks/README.md, "Compiled kernels").
 """
 
 from __future__ import annotations
