@@ -132,11 +132,14 @@ class Case:
         """A stable id: 16 hex digits of the SHA-256 of the content."""
         return _digest(self.content())[:16]
 
-    def spec(self, vehicle: Vehicle) -> RunSpec:
+    def spec(self, vehicle: Vehicle, problem: design.DesignProblem | None = None) -> RunSpec:
         """The sitl.runner RunSpec of this case (hold: attitude only, Rd = I; stick and
-        flip: the sitl scenarios' references, module docstring)."""
+        flip: the sitl scenarios' references, module docstring). ``problem``: the vehicle's
+        design problem in this case's mode (sitl.scenarios.problem_for), when the caller has
+        it already."""
         d = self.design
-        problem = problem_for(vehicle, d.mode)
+        if problem is None:
+            problem = problem_for(vehicle, d.mode)
         kw: dict[str, Any] = {"reference": AttitudeHold(), "attitude_only": True}
         if self.manoeuvre == "flip":
             kw["reference"] = flip_reference(problem.mode)

@@ -37,12 +37,13 @@ from fcu.vehicle import Vehicle
 from sitl.campaign import batch as campaign_batch
 from sitl.campaign.cases import Case
 from sitl.runner import run
+from sitl.scenarios import problem_for
 
 RUNNERS = ("auto", "batched", "reference")
 BACKENDS = ("serial", "processes", "dask")
-#: Lanes per batched chunk: enough to amortise numpy's per-call cost (a step costs about
-#: 0.35 ms whatever the lanes, plus about 1 us per lane: benchmarks/README.md), few enough to
-#: keep the cores busy, the memory small and the progress bar moving.
+#: Lanes per batched chunk: enough to fill the kernels' blocks of lanes on every core and to
+#: amortise a batch's set-up (sitl.campaign.batch), few enough to keep the cores busy, the
+#: memory small and the progress bar moving.
 BATCH_MAX = 512
 BATCH_MIN = 32
 
@@ -70,22 +71,29 @@ def run_chunk(vehicle: Vehicle, cases: Sequence[Case], runner: str, threads: int
               ) -> list[tuple[str, dict[str, Any]]]:
     """Run cases; return (case_id, result columns) for each, in order. ``threads``: for the
     kernels, 0 every core, 1 this thread only (a pool or dask worker)."""
-    specs = [c.spec(vehicle) for c in cases]
+    problems: dict[str, Any] = {}  # one design problem per flight mode of the chunk
+    specs = []
+    for c in cases:
+        mode = c.design.mode
+        if mode not in problems:
+            problems[mode] = problem_for(vehicle, mode)
+        specs.append(c.spec(vehicle, problems[mode]))
+    ids = [c.case_id for c in cases]  # a SHA-256 of the content each: taken once
     row_of = campaign_batch.row_of_result
     if runner == "reference":
-        return [(c.case_id, row_of(run(sp))) for c, sp in zip(cases, specs, strict=True)]
-    out: dict[str, dict[str, Any]] = {}
+        return [(cid, row_of(run(sp))) for cid, sp in zip(ids, specs, strict=True)]
+    rows_of: list[dict[str, Any] | None] = [None] * len(cases)
     groups: dict[Any, list[int]] = {}
     for i, sp in enumerate(specs):
         if campaign_batch.unsupported(sp) is None:
             groups.setdefault(campaign_batch.batch_key(sp), []).append(i)
         else:
-            out[cases[i].case_id] = row_of(run(sp))
+            rows_of[i] = row_of(run(sp))
     for idx in groups.values():
         rows = campaign_batch.run_batch([specs[i] for i in idx], threads=threads)
         for i, row in zip(idx, rows, strict=True):
-            out[cases[i].case_id] = row
-    return [(c.case_id, out[c.case_id]) for c in cases]
+            rows_of[i] = row
+    return [(cid, row) for cid, row in zip(ids, rows_of, strict=True)]
 
 
 def chunks(cases: Sequence[Case], runner: str, workers: int,
