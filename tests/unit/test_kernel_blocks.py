@@ -106,3 +106,37 @@ def test_block_sizes_fill_every_thread_and_stay_in_four_lane_steps() -> None:
     assert kb.block_size(1, 1) == 4
     assert kb.block_size(16, 1) == 16
 
+
+
+@pytest.mark.parametrize("variant", ["geometric", "motor lag", "non-diagonal J", "tilted"])
+def test_block_lanes_are_the_reference_runs_on_the_plants_other_paths(variant: str) -> None:
+    """The branches of the shared functions that a hold with the robust law on the thesis
+    vehicle does not take (the geometric law (3.21), the motor lag's stages, the general
+    inertia products, the general command), each in a batch of 6 lanes through the blocks,
+    row for row the reference runner's (sitl.runner.run)."""
+    from dataclasses import replace
+
+    from fcu.math.so3 import rodrigues
+    from sitl.references import AttitudeHold
+    from sitl.runner import run
+
+    veh = VEH
+    if variant == "motor lag":
+        veh = replace(VEH, motor_tau_s=0.02)
+    elif variant == "non-diagonal J":
+        veh = replace(VEH, inertia_kgm2=((0.015, 2e-4, -1e-4), (2e-4, 0.016, 3e-4),
+                                         (-1e-4, 3e-4, 0.025)))
+    info = cc.DesignInfo.of(DesignChoice("stable", "stable", 0.06243, 0.03433, 0.006371, "t"),
+                            veh)
+    law = "geometric" if variant == "geometric" else "robust"
+    specs = []
+    for i in range(6):
+        rv, om = cc._axes_ic(30.0 * i, 40.0 * i, random.Random(f"variant:{variant}:{i}"))
+        sp = cc.Case(info, 4000, "random-axes", rv, om, ("random", "bias", "none")[i % 3], i,
+                     ("none", "constant", "random")[i % 3], law, 200_000, 1000, 0.2,
+                     cc.vehicle_id(veh)).spec(veh)
+        if variant == "tilted":
+            sp = replace(sp, reference=AttitudeHold(rodrigues((0.2, -0.1, 0.3 * i))))
+        specs.append(sp)
+    rows = cb.run_batch(specs, threads=1)
+    assert rows == [cb.row_of_result(run(sp)) for sp in specs]
