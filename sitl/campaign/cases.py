@@ -27,6 +27,7 @@ readings of Table 5.1 (MATH.md), the error measure (7.1) and the ellipse extreme
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -127,9 +128,10 @@ class Case:
             out["stand_us"] = self.stand_us
         return out
 
-    @property
+    @functools.cached_property
     def case_id(self) -> str:
-        """A stable id: 16 hex digits of the SHA-256 of the content."""
+        """A stable id: 16 hex digits of the SHA-256 of the content (computed once per case:
+        the case is frozen, and the campaign asks for it several times)."""
         return _digest(self.content())[:16]
 
     def spec(self, vehicle: Vehicle, problem: design.DesignProblem | None = None) -> RunSpec:
