@@ -14,10 +14,10 @@ are calls (atan2, sine and cosine) or loops (the rejection sampler's rare fourth
 taken out into short scalar passes over the lanes that need them:
 
 1. statistics (vector): quat_to_mat, trace.sample_errors and trace.update_at for every lane,
-   into a second accumulator; the lanes whose sample needs its angle (trace.angle_needed:
-   the first sample, a maximum it may raise, a design without an ellipse) and the lanes that
-   have ended are redone or kept by a scalar pass (trace.update, with its atan2), and the two
-   accumulators swap;
+   stored (masked) where the lane runs and its sample does not need its angle; the samples
+   that do (trace.angle_needed: the first sample, a maximum it may raise, a design without an
+   ellipse) are taken by a scalar pass (trace.update, with its atan2); an ended lane's
+   accumulator is left as it was;
 2. at a controller update (any lane due at this sample; lanes whose Ts differs are due at
    other samples): the state checks and the navigation draws (vector: streams.in_ball3,
    three rejection tries), then a scalar pass that ends lost lanes (NAN, DIVERGED), takes the
@@ -35,9 +35,12 @@ lane has ended or the run is over. Scope: compiled.py's navigation lanes (none, 
 without the estimator and without a history; batch.run_batch sends every other lane to
 compiled.fly_lanes.
 
-LLVM needs two options for these loops (set process-wide in compiled.py, next to its inliner
-threshold): it checks at run time that the block's arrays do not overlap, more checks than its
-defaults allow.
+The block's state is two arrays (floats, integers) of BLOCK columns, its named parts views of
+their rows: the rows' offsets from one base are then constants, and LLVM proves that the
+loops' rows do not overlap instead of checking it at run time before each loop (with a
+separate array per part those checks cost about 10 % of the time). What it still checks
+(between the two arrays) needs more run-time checks than LLVM's defaults allow: two options
+raise its limits (set process-wide in compiled.py, next to its inliner threshold).
 
 Rules that keep a loop over lanes vectorised (each one was found by a loop that stayed
 scalar): the body calls no libm function and has no inner loop of unknown length; the
@@ -127,7 +130,7 @@ def _load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K
           ):  # pragma: no cover - compiled
     """The block's lanes (indices ``lanes`` into lf, li) into its arrays: compiled._lane's
     constants and compiled._start's state."""
-    for l in range(lanes.shape[0]):
+    for l in range(min(lanes.shape[0], BLOCK)):
         i = lanes[l]
         L = kc._lane(i, lf, li, w0, h_us, n_steps)
         _, Rd, Wd, dWd, gains, nav, ell, _, ts, table, hold, k_win = L
@@ -162,9 +165,9 @@ def _load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K
 
 
 @numba.njit(inline="always")
-def _statistics(k, nb, C, I, Q, W, ST, ST2, SC, NEED, K):  # pragma: no cover - compiled
-    """Stage 1 at sample k: the accumulators after sample k in ST2 (ST: before it); returns
-    the number of lanes still running."""
+def _statistics(k, nb, C, I, Q, W, ST, SC, NEED, K):  # pragma: no cover - compiled
+    """Stage 1 at sample k: the accumulators ST after sample k (an ended lane's kept);
+    returns the number of lanes still running."""
     nrun = 0
     for l in range(nb):  # vector
         R = quat.quat_to_mat(_get4(Q, 0, l))
@@ -174,20 +177,20 @@ def _statistics(k, nb, C, I, Q, W, ST, ST2, SC, NEED, K):  # pragma: no cover - 
         ex = I[I_EXISTS, l] != 0
         in_win = k >= I[I_KWIN, l]
         need = trace.angle_needed(st, k, y, x, ex, in_win)
-        _put16(ST2, l, trace.update_at(st, k, y, x, 0.0, nW, C[C_ELL, l], C[C_ELL + 1, l],
-                                       C[C_ELL + 2, l], C[C_ELL + 3, l], ex, in_win))
-        SC[0, l], SC[1, l], SC[2, l] = y, x, nW
+        new = trace.update_at(st, k, y, x, 0.0, nW, C[C_ELL, l], C[C_ELL + 1, l],
+                              C[C_ELL + 2, l], C[C_ELL + 3, l], ex, in_win)
         run = K[K_OUT, l] == kc.RUNNING
-        NEED[l] = 1 if (need or not run) else 0
+        if run and not need:  # a masked store (see the module docstring's rules)
+            _put16(ST, l, new)
+        SC[0, l], SC[1, l], SC[2, l] = y, x, nW
+        NEED[l] = 1 if (run and need) else 0
         nrun += 1 if run else 0
-    for l in range(nb):  # scalar: the angle's atan2, or an ended lane's accumulator kept
+    for l in range(nb):  # scalar: the samples whose angle is needed, with its atan2
         if NEED[l] != 0:
-            st = _get16(ST, l)
-            if K[K_OUT, l] == kc.RUNNING:
-                st = trace.update(st, k, SC[0, l], SC[1, l], SC[2, l], C[C_ELL, l],
-                                  C[C_ELL + 1, l], C[C_ELL + 2, l], C[C_ELL + 3, l],
-                                  I[I_EXISTS, l] != 0, k >= I[I_KWIN, l])
-            _put16(ST2, l, st)
+            _put16(ST, l, trace.update(_get16(ST, l), k, SC[0, l], SC[1, l], SC[2, l],
+                                       C[C_ELL, l], C[C_ELL + 1, l], C[C_ELL + 2, l],
+                                       C[C_ELL + 3, l], I[I_EXISTS, l] != 0,
+                                       k >= I[I_KWIN, l]))
     return nrun
 
 
@@ -303,28 +306,34 @@ def fly_block(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, 
     """The lanes ``lanes`` (indices into lf / li, at most BLOCK of them, navigation lanes)
     flown together sample by sample; their outputs into out_f, out_i as compiled.fly_lanes
     writes them."""
-    nb = lanes.shape[0]
-    C = np.empty((NC, nb))
-    I = np.empty((NIB, nb), dtype=np.int64)
-    Q = np.empty((4, nb))
-    W = np.empty((3, nb))
-    F = np.empty((4, nb))
-    FC = np.empty((4, nb))
-    DM = np.empty((3, nb))
-    ST = np.empty((16, nb))
-    ST2 = np.empty((16, nb))
-    SC = np.empty((3, nb))
-    NV = np.zeros((9, nb))
-    NEED = np.empty(nb, dtype=np.int64)
-    DUE = np.empty(nb, dtype=np.int64)
-    K = np.empty((NK, nb), dtype=np.int64)
+    # Every float row of the block in one array, every integer row in another, BLOCK columns
+    # each: the rows' offsets from one base are constants and nb <= BLOCK, so LLVM proves
+    # that the stages' rows never overlap instead of checking it at run time before every
+    # loop (about 1,000 comparisons a loop with the rows as separate arrays).
+    if lanes.shape[0] > BLOCK:
+        raise ValueError("fly_block flies at most BLOCK lanes")
+    nb = min(lanes.shape[0], BLOCK)
+    S = np.zeros((NC + 46, BLOCK))
+    KI = np.zeros((NIB + NK + 2, BLOCK), dtype=np.int64)
+    C = S[0:NC]
+    Q = S[NC:NC + 4]
+    W = S[NC + 4:NC + 7]
+    F = S[NC + 7:NC + 11]
+    FC = S[NC + 11:NC + 15]
+    DM = S[NC + 15:NC + 18]
+    ST = S[NC + 18:NC + 34]
+    SC = S[NC + 34:NC + 37]
+    NV = S[NC + 37:NC + 46]
+    I = KI[0:NIB]
+    K = KI[NIB:NIB + NK]
+    NEED = KI[NIB + NK]
+    DUE = KI[NIB + NK + 1]
     _load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K)
     tabled = False
     for l in range(nb):
         tabled = tabled or I[I_TABLE, l] != 0
     for k in range(n_steps + 1):
-        nrun = _statistics(k, nb, C, I, Q, W, ST, ST2, SC, NEED, K)
-        ST, ST2 = ST2, ST
+        nrun = _statistics(k, nb, C, I, Q, W, ST, SC, NEED, K)
         if nrun == 0 or k == n_steps:
             break
         t = k * h_us
@@ -341,8 +350,9 @@ def fly_block(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def fly_blocks(lanes, block, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf,
                spin2, h_us, n_steps, period_us, w0, out_f, out_i):  # pragma: no cover
-    """The lanes ``lanes`` in blocks of ``block`` (<= BLOCK), spread over the cores
+    """The lanes ``lanes`` in blocks of ``block`` (at most BLOCK), spread over the cores
     (prange)."""
+    block = max(1, min(block, BLOCK))
     n = lanes.shape[0]
     for m in prange((n + block - 1) // block):
         fly_block(lanes[m * block:min(n, (m + 1) * block)], lf, li, dtab, P, J, Ji, robust,
@@ -355,6 +365,7 @@ def fly_blocks_serial(lanes, block, lf, li, dtab, P, J, Ji, robust, thrust, fmax
                       hf, spin2, h_us, n_steps, period_us, w0, out_f,
                       out_i):  # pragma: no cover
     """fly_blocks on this thread, one block after the other."""
+    block = max(1, min(block, BLOCK))
     n = lanes.shape[0]
     for m in range((n + block - 1) // block):
         fly_block(lanes[m * block:min(n, (m + 1) * block)], lf, li, dtab, P, J, Ji, robust,

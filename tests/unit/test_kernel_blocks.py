@@ -77,7 +77,7 @@ def _bad_inputs() -> dict:
     return inp
 
 
-@pytest.mark.parametrize("block", [1, 3, 4, 5, 32])
+@pytest.mark.parametrize("block", [1, 3, 4, 5, 32, 64])  # 64: clamped to BLOCK
 def test_blocks_fly_every_lane_as_the_lane_loop_does(block: int) -> None:
     inp = _bad_inputs()
     lanes = np.arange(inp["n"], dtype=np.int64)
