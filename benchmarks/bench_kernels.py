@@ -289,7 +289,7 @@ for _ in range(5):
     extra = (inp["est_out"],) if new else ()
     t0 = time.thread_time()
     if kb is not None:
-        kb.fly_blocks_serial(pre[0], kb.block_size(n, 1), *inp["args"][:kb.N_ARGS], out_f, out_i)
+        kb.fly_blocks_serial(pre[0], kb.block_size(n, 1), inp["args"][:kb.N_ARGS], out_f, out_i)
     else:
         kc.fly_serial(*pre, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, *extra)
     best = min(best, time.thread_time() - t0)

@@ -282,16 +282,16 @@ def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0
         kc.set_threads(threads)
     if len(nav_lanes):  # sitl.kernels.blocks: vectorised across lanes
         kb = blocks()
-        block = kb.block_size(len(nav_lanes), 1 if serial else kc.numba.get_num_threads())
+        block = kb.block_size(len(nav_lanes), 1 if serial else kc.threads())
         fly = kb.fly_blocks_serial if serial else kb.fly_blocks
-        fly(nav_lanes, block, *args[:kb.N_ARGS], out_f, out_i)
+        fly(nav_lanes, block, args[:kb.N_ARGS], out_f, out_i)
     if len(est_lanes):
         if serial:
             kc.fly_serial(est_lanes, *args, out_f, out_i, np.zeros((1, 7)), False, est_out)
         else:
             kc.fly_lanes(est_lanes, *args, out_f, out_i, est_out)
     _check_stands(specs, out_i)
-    return _rows(inp["stats"], out_f, out_i, est_out, inp["args"][1][:, kc.I_EST])
+    return _rows(inp["stats"], out_f, out_i, est_out, args[1][:, kc.I_EST])
 
 
 def fly_one(spec: RunSpec) -> tuple[dict[str, Any], np.ndarray]:

@@ -78,10 +78,9 @@ def run_chunk(vehicle: Vehicle, cases: Sequence[Case], runner: str, threads: int
         if mode not in problems:
             problems[mode] = problem_for(vehicle, mode)
         specs.append(c.spec(vehicle, problems[mode]))
-    ids = [c.case_id for c in cases]  # a SHA-256 of the content each: taken once
     row_of = campaign_batch.row_of_result
     if runner == "reference":
-        return [(cid, row_of(run(sp))) for cid, sp in zip(ids, specs, strict=True)]
+        return [(c.case_id, row_of(run(sp))) for c, sp in zip(cases, specs, strict=True)]
     rows_of: list[dict[str, Any] | None] = [None] * len(cases)
     groups: dict[Any, list[int]] = {}
     for i, sp in enumerate(specs):
@@ -93,7 +92,7 @@ def run_chunk(vehicle: Vehicle, cases: Sequence[Case], runner: str, threads: int
         rows = campaign_batch.run_batch([specs[i] for i in idx], threads=threads)
         for i, row in zip(idx, rows, strict=True):
             rows_of[i] = row
-    return [(cid, row) for cid, row in zip(ids, rows_of, strict=True)]
+    return [(c.case_id, row) for c, row in zip(cases, rows_of, strict=True)]
 
 
 def chunks(cases: Sequence[Case], runner: str, workers: int,

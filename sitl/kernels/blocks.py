@@ -67,8 +67,8 @@ from sitl.kernels import streams, trace
 
 #: Lanes per block (the arrays of one block stay within the core's first-level cache).
 BLOCK = 32
-#: fly_blocks takes the first N_ARGS of sitl.campaign.batch's kernel arguments (lf ... w0;
-#: the estimator constants that follow them are compiled.fly_lanes').
+#: fly_blocks takes the first N_ARGS of sitl.campaign.batch's kernel arguments as one tuple
+#: (lf ... w0; the estimator constants that follow them are compiled.fly_lanes').
 N_ARGS = 17
 
 #: Rows of a block's lane constants C (floats): Rd, Omega_d, dOmega_d, gains (kR, kW, c,
@@ -301,11 +301,13 @@ def _step(nb, P, Q, W, F, FC, DM):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, error_model="numpy")
-def fly_block(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2,
-              h_us, n_steps, period_us, w0, out_f, out_i):  # pragma: no cover - compiled
+def fly_block(lanes, args, out_f, out_i):  # pragma: no cover - compiled
     """The lanes ``lanes`` (indices into lf / li, at most BLOCK of them, navigation lanes)
-    flown together sample by sample; their outputs into out_f, out_i as compiled.fly_lanes
+    flown together sample by sample; ``args``: the first N_ARGS of sitl.campaign.batch's
+    kernel arguments, as one tuple; their outputs into out_f, out_i as compiled.fly_lanes
     writes them."""
+    (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps,
+     period_us, w0) = args
     # Every float row of the block in one array, every integer row in another, BLOCK columns
     # each: the rows' offsets from one base are constants and nb <= BLOCK, so LLVM proves
     # that the stages' rows never overlap instead of checking it at run time before every
@@ -348,29 +350,27 @@ def fly_block(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, 
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def fly_blocks(lanes, block, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf,
-               spin2, h_us, n_steps, period_us, w0, out_f, out_i):  # pragma: no cover
+def fly_blocks(lanes, block, args, out_f, out_i):  # pragma: no cover - compiled
     """The lanes ``lanes`` in blocks of ``block`` (at most BLOCK), spread over the cores
-    (prange)."""
+    (prange); ``args`` as fly_block's (unpacked here and packed again in the loop: numba's
+    parallel loop body takes no tuple that holds arrays)."""
     block = max(1, min(block, BLOCK))
     n = lanes.shape[0]
+    (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps,
+     period_us, w0) = args
     for m in prange((n + block - 1) // block):
-        fly_block(lanes[m * block:min(n, (m + 1) * block)], lf, li, dtab, P, J, Ji, robust,
-                  thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, out_f,
-                  out_i)
+        fly_block(lanes[m * block:min(n, (m + 1) * block)],
+                  (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us,
+                   n_steps, period_us, w0), out_f, out_i)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def fly_blocks_serial(lanes, block, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw,
-                      hf, spin2, h_us, n_steps, period_us, w0, out_f,
-                      out_i):  # pragma: no cover
+def fly_blocks_serial(lanes, block, args, out_f, out_i):  # pragma: no cover - compiled
     """fly_blocks on this thread, one block after the other."""
     block = max(1, min(block, BLOCK))
     n = lanes.shape[0]
     for m in range((n + block - 1) // block):
-        fly_block(lanes[m * block:min(n, (m + 1) * block)], lf, li, dtab, P, J, Ji, robust,
-                  thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, out_f,
-                  out_i)
+        fly_block(lanes[m * block:min(n, (m + 1) * block)], args, out_f, out_i)
 
 
 def block_size(n: int, threads: int) -> int:

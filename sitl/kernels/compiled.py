@@ -379,3 +379,8 @@ def history_trace(q_hist, w_hist, n, Rd_hist, Wd_hist, W11, W12, W22, r, exists,
 def set_threads(n: int) -> None:
     """Use n threads for fly_lanes (at most numba's NUMBA_NUM_THREADS)."""
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
+def threads() -> int:
+    """The threads fly_lanes and sitl.kernels.blocks.fly_blocks use now."""
+    return numba.get_num_threads()

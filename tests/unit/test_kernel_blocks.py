@@ -51,7 +51,7 @@ def _fly_blocks(inp: dict, lanes: np.ndarray, block: int, parallel: bool = False
     N = inp["n"]
     out_f, out_i = np.zeros((N, kc.NO)), np.zeros((N, 3), dtype=np.int64)
     fly = kb.fly_blocks if parallel else kb.fly_blocks_serial
-    fly(lanes, block, *inp["args"][:kb.N_ARGS], out_f, out_i)
+    fly(lanes, block, inp["args"][:kb.N_ARGS], out_f, out_i)
     return out_f, out_i
 
 
