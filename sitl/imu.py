@@ -42,7 +42,10 @@ key's second word xor-ed with the stream's salt, ``SALTS``): S_POWER (n = the po
 accelerometer's, 32-43 the magnetometer's, 48-51 the rotor phases), S_GYRO, S_ACCEL, S_MAG,
 S_BARO (n = the sensor's read count since construction, never reset). Gaussian numbers are
 Box-Muller pairs of two uniform draws (``normal_pair``): r = sqrt(-2 ln u1), a = 2 pi u2,
-(r cos a, r sin a), |N| < 6.8 (u1 >= 2^-33).
+(r cos a, r sin a), |N| < 6.8 (u1 >= 2^-33). The logarithm, sine and cosine here (noise and
+vibration) are sitl.kernels.elementary's, in plain arithmetic: libm calls would keep the
+kernels' loops over lanes from vectorising, and a vector libm would round differently.
+Rotor phases are kept in turns, in [0, 1).
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ import numpy as np
 from fcu.math.quat import quat_to_mat
 from fcu.math.units import DEG, G0
 from fcu.math.vec import Vec3, mtv
-from sitl.kernels import streams
+from sitl.kernels import elementary, streams
 from sitl.navigation import (
     FIELDS_ACCEL,
     FIELDS_BARO,
@@ -193,10 +196,11 @@ class ImuConfig:
 
 
 def box_muller(u1: float, u2: float) -> tuple[float, float]:
-    """Two independent N(0, 1) numbers from two uniform numbers in (0, 1)."""
-    r = math.sqrt(-2.0 * math.log(u1))
-    a = _TWO_PI * u2
-    return r * math.cos(a), r * math.sin(a)
+    """Two independent N(0, 1) numbers from two uniform numbers in (0, 1) (sitl.kernels.
+    elementary's logarithm, sine and cosine; ``block_normals`` repeats this line in numpy)."""
+    r = math.sqrt(-2.0 * elementary.ln_unit(u1))
+    s, c = elementary.sincos_turns(u2)
+    return r * c, r * s
 
 
 def normal_pair(base: int, j: int) -> tuple[float, float]:
@@ -207,13 +211,12 @@ def normal_pair(base: int, j: int) -> tuple[float, float]:
 def read_normals(base: int, walk: bool) -> tuple[float, float, float, float, float, float]:
     """The N(0, 1) numbers of one triad read (``triad_read``'s z): with a bias walk, draws
     0-5 (the walk's three, then the white noise's three), else draws 0-3 (the noise's three
-    first, the fourth unused and the walk's zero)."""
+    first, the fourth unused and the walk's zero). One return, the third pair always drawn:
+    the kernels' loops over lanes vectorise it (sitl.kernels.blocks' rules)."""
     a0, a1 = normal_pair(base, 0)
     b0, b1 = normal_pair(base, 2)
-    if walk:
-        c0, c1 = normal_pair(base, 4)
-        return a0, a1, b0, b1, c0, c1
-    return a0, a1, b0, 0.0, 0.0, 0.0
+    c0, c1 = normal_pair(base, 4)
+    return (a0, a1, b0, b1 if walk else 0.0, c0 if walk else 0.0, c1 if walk else 0.0)
 
 
 def power_up(base: int, j0: int, scale_error: float, cross_axis: float, bias_turn_on: float
@@ -267,34 +270,34 @@ def triad_read(M: tuple[float, ...], b: Vec3, x0: float, x1: float, x2: float, v
     return y0, y1, y2, (b0, b1, b2)
 
 
-def _rotor(Fi: float, ph: float, dt: float, f_hover: float, w_hover: float
+def _rotor(Fi: float, ph: float, dt: float, f_hover: float, nu_hover: float
            ) -> tuple[float, float, float, float, float]:
-    """One rotor's imbalance at force Fi (N) over dt (s) from phase ph (rad): (F/F_hover,
-    the new phase, its cos, sin and cos of twice it); all zero with the motor off."""
-    if not Fi > 0.0:
-        return 0.0, ph, 0.0, 0.0, 0.0
-    r = Fi / f_hover
-    p = ph + w_hover * math.sqrt(r) * dt
-    if _TWO_PI <= p < 2.0 * _TWO_PI:  # p % 2 pi, exactly (Sterbenz), without fmod
-        p -= _TWO_PI
-    elif not 0.0 <= p < _TWO_PI:
-        p %= _TWO_PI
-    c = math.cos(p)
-    return r, p, c, math.sin(p), 2.0 * c * c - 1.0
+    """One rotor's imbalance at force Fi (N) over dt (s) from phase ph (turns, in [0, 1)):
+    (F/F_hover, the new phase, its cos, sin and cos of twice it); nu_hover: the rotor speed
+    at hover (turns/s). With the motor off (or a force that is not a number) F/F_hover is 0
+    and the phase stands; a phase that is not finite starts again at 0."""
+    r = Fi / f_hover if Fi > 0.0 else 0.0
+    w = ph + nu_hover * math.sqrt(r) * dt
+    w = w if w < 4503599627370496.0 else 0.0  # 2^52: an infinite or NaN phase (not <)
+    w = w if w >= 0.0 else 0.0
+    p = w - math.floor(w)  # exact
+    s, c = elementary.sincos_turns(p)
+    return r, p, c, s, 2.0 * c * c - 1.0
 
 
 def vibration(F: tuple[float, float, float, float], ph: tuple[float, float, float, float],
               spin: tuple[float, float, float, float], dt: float, f_hover: float,
-              w_hover: float, a_amp: float, blade: float, g_amp: float
+              nu_hover: float, a_amp: float, blade: float, g_amp: float
               ) -> tuple[float, float, float, float, float,
                          tuple[float, float, float, float]]:
-    """Motor vibration (Vibration) for rotor forces F (N), advancing the rotor phases ph (rad)
-    by dt (s) at omega_hover sqrt(F/F_hover) (w_hover rad/s); spin: each rotor's sense (+-1).
-    Returns (accel x, y, z m/s^2, gyro x, y rad/s, the new phases)."""
-    r0, p0, c0, s0, d0 = _rotor(F[0], ph[0], dt, f_hover, w_hover)
-    r1, p1, c1, s1, d1 = _rotor(F[1], ph[1], dt, f_hover, w_hover)
-    r2, p2, c2, s2, d2 = _rotor(F[2], ph[2], dt, f_hover, w_hover)
-    r3, p3, c3, s3, d3 = _rotor(F[3], ph[3], dt, f_hover, w_hover)
+    """Motor vibration (Vibration) for rotor forces F (N), advancing the rotor phases ph
+    (turns) by dt (s) at nu_hover sqrt(F/F_hover) (nu_hover turns/s: omega_hover / 2 pi);
+    spin: each rotor's sense (+-1). Returns (accel x, y, z m/s^2, gyro x, y rad/s, the new
+    phases)."""
+    r0, p0, c0, s0, d0 = _rotor(F[0], ph[0], dt, f_hover, nu_hover)
+    r1, p1, c1, s1, d1 = _rotor(F[1], ph[1], dt, f_hover, nu_hover)
+    r2, p2, c2, s2, d2 = _rotor(F[2], ph[2], dt, f_hover, nu_hover)
+    r3, p3, c3, s3, d3 = _rotor(F[3], ph[3], dt, f_hover, nu_hover)
     rc = r0 * c0 + r1 * c1 + r2 * c2 + r3 * c3
     rs = r0 * spin[0] * s0 + r1 * spin[1] * s1 + r2 * spin[2] * s2 + r3 * spin[3] * s3
     rd = r0 * d0 + r1 * d1 + r2 * d2 + r3 * d3
@@ -305,10 +308,10 @@ def vibration(F: tuple[float, float, float, float], ph: tuple[float, float, floa
 def due(t_us: int, next_us: int, period_us: int) -> tuple[bool, int]:
     """Whether a sensor with the given period (us) samples at t_us (us), and its next sample
     time: period_us after the last, or t_us when calls came late."""
-    if t_us >= next_us:
-        nxt = next_us + period_us
-        return True, nxt if nxt > t_us else t_us
-    return False, next_us
+    took = t_us >= next_us
+    nxt = next_us + period_us
+    nxt = nxt if nxt > t_us else t_us
+    return took, nxt if took else next_us  # one return: sitl.kernels' loops vectorise it
 
 
 def baro_read(h_m: float, noise_hpa: float, lsb_hpa: float, z: float) -> tuple[float, float]:
@@ -321,9 +324,9 @@ def baro_read(h_m: float, noise_hpa: float, lsb_hpa: float, z: float) -> tuple[f
 
 
 def rotor_phases(base: int) -> tuple[float, float, float, float]:
-    """The rotor phases at power-on (rad, uniform in [0, 2 pi)) from base's S_POWER draws."""
-    return (_TWO_PI * streams.unit(base, J_PHASE), _TWO_PI * streams.unit(base, J_PHASE + 1),
-            _TWO_PI * streams.unit(base, J_PHASE + 2), _TWO_PI * streams.unit(base, J_PHASE + 3))
+    """The rotor phases at power-on (turns, uniform in (0, 1)) from base's S_POWER draws."""
+    return (streams.unit(base, J_PHASE), streams.unit(base, J_PHASE + 1),
+            streams.unit(base, J_PHASE + 2), streams.unit(base, J_PHASE + 3))
 
 
 def imu_key(seed: int | random.Random) -> tuple[int, int]:
@@ -340,16 +343,19 @@ BLOCK = 256
 def block_normals(k0: int, k1: int, n0: int, count: int, walk: bool) -> list[tuple[float, ...]]:
     """``read_normals`` of measurements n0 ... n0 + count - 1 of the stream (k0, k1), the
     integer hashing vectorised: streams.base_word and streams.unit on a numpy uint64 array
-    (their operators are numpy's then, the same integers), Box-Muller per pair in CPython's
-    math (numpy's own log/sin/cos may use other approximations)."""
+    (their operators are numpy's then, the same integers), and ``box_muller``'s arithmetic on
+    the arrays (elementary's ``_array`` functions; numpy's +, -, *, / and sqrt are IEEE's,
+    element by element: the same doubles)."""
     bases = streams.base_word(k0, k1, np.arange(n0, n0 + count, dtype=np.uint64))
-    u = [streams.unit(bases, j).tolist() for j in range(6 if walk else 4)]
-    a = list(map(box_muller, u[0], u[1]))
-    b = list(map(box_muller, u[2], u[3]))
+    z = []
+    for j in range(0, 6 if walk else 4, 2):
+        r = np.sqrt(-2.0 * elementary.ln_unit_array(streams.unit(bases, j)))
+        s, c = elementary.sincos_turns_array(streams.unit(bases, j + 1))
+        z.extend(((r * c).tolist(), (r * s).tolist()))
     if walk:
-        c = list(map(box_muller, u[4], u[5]))
-        return [(*x, *y, *w) for x, y, w in zip(a, b, c, strict=True)]
-    return [(x[0], x[1], y[0], 0.0, 0.0, 0.0) for x, y in zip(a, b, strict=True)]
+        return list(zip(*z, strict=True))
+    zero = [0.0] * count
+    return list(zip(z[0], z[1], z[2], zero, zero, zero, strict=True))
 
 
 class Triad:
@@ -426,8 +432,8 @@ class Imu:
         v = config.vibration
         self._phase = rotor_phases(streams.base_word(key[0], key[1] ^ SALTS[S_POWER], 0))
         self._spin = tuple(float(s) for (_, _, s) in ROTORS)
-        self._vib = (v.hover_force_n, v.hover_rotor_rps, v.accel_mps2, v.blade_pass,
-                     v.gyro_rps)
+        self._vib = (v.hover_force_n, v.hover_rotor_rps / _TWO_PI, v.accel_mps2, v.blade_pass,
+                     v.gyro_rps)  # the rotor speed in turns/s (``vibration``)
         self._next = [0, 0, 0, 0]  # gyro, accel, mag, baro
         self._last_t: int | None = None
         self._reset_pending = False

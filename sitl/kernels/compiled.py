@@ -59,9 +59,10 @@ from fcu.math import quat, so3, vec
 from sitl import imu as si
 from sitl import navigation
 from sitl import plant as sp
-from sitl.kernels import estimator_lane, streams, trace
+from sitl.kernels import elementary, estimator_lane, streams, trace
 
-_SOURCES = (fk, quat, so3, vec, sp, streams, trace, fe, si, navigation, estimator_lane)
+_SOURCES = (fk, quat, so3, vec, sp, streams, elementary, trace, fe, si, navigation,
+            estimator_lane)
 
 
 def _cache_dir() -> str:
@@ -91,7 +92,7 @@ llvm.set_option("", f"-vectorize-memory-check-threshold={MEMORY_CHECKS}")
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
-for _f in (*fk.KERNELS, *streams.KERNELS, *trace.KERNELS, *fe.KERNELS,
+for _f in (*fk.KERNELS, *streams.KERNELS, *elementary.KERNELS, *trace.KERNELS, *fe.KERNELS,
            *si.KERNELS, *estimator_lane.KERNELS, si.baro_read, navigation.isa_pressure_hpa,
            navigation.isa_temperature_c, sp.rk4_step,
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,

@@ -1,0 +1,71 @@
+"""sitl.kernels.elementary (the IMU's logarithm, sine and cosine in plain arithmetic) against
+libm (CPython's math, an independent implementation): within a few units in the last place;
+and the same doubles on a float, on a numpy array and compiled (numba)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from sitl.kernels import elementary as el
+from sitl.kernels import streams
+
+RNG = random.Random(20261215)
+#: Unit draws as sitl.kernels.streams makes them, and the edges of ln_unit's range reduction.
+UNITS = ([(RNG.getrandbits(32) + 0.5) * 2.0 ** -32 for _ in range(20_000)]
+         + [2.0 ** -33, 2.0 ** -63, 1.0 - 2.0 ** -33, 1.0, 0.5, el._SQRT_HALF,
+            math.nextafter(el._SQRT_HALF, 0.0)] + [2.0 ** -s for s in range(1, 34)])
+TURNS = [RNG.random() for _ in range(20_000)] + [k / 8.0 for k in range(8)] + [
+    math.nextafter(k / 8.0, 0.0) for k in range(1, 9)]
+
+
+def test_ln_unit_is_within_two_ulp_of_libm() -> None:
+    worst = max(abs(el.ln_unit(u) - math.log(u)) / math.ulp(math.log(u)) if u != 1.0
+                else abs(el.ln_unit(u)) for u in UNITS)
+    assert worst <= 2.0
+    assert el.ln_unit(1.0) == 0.0 and el.ln_unit(0.5) == -math.log(2.0)
+
+
+def test_sincos_turns_is_within_1e_15_of_libm() -> None:
+    # libm's side rounds 2 pi u first: the two differ by that rounding too
+    for u in TURNS:
+        s, c = el.sincos_turns(u)
+        a = 2.0 * math.pi * u
+        assert abs(s - math.sin(a)) <= 1e-15 and abs(c - math.cos(a)) <= 1e-15
+        assert abs(s * s + c * c - 1.0) <= 4e-16
+    assert el.sincos_turns(0.0) == (0.0, 1.0)
+    assert el.sincos_turns(0.25)[0] == 1.0 and el.sincos_turns(0.5)[1] == -1.0
+
+
+def test_arrays_give_the_same_doubles() -> None:
+    u = np.array(UNITS)
+    assert np.array_equal(el.ln_unit_array(u), [el.ln_unit(x) for x in UNITS])
+    v = np.array(TURNS)
+    s, c = el.sincos_turns_array(v)
+    assert list(zip(s.tolist(), c.tolist(), strict=True)) == [el.sincos_turns(x) for x in TURNS]
+    # what the Imu draws: counter-based unit draws on an array (sitl.imu.block_normals)
+    b = streams.base_word(3, 5, np.arange(1000, dtype=np.uint64))
+    d = streams.unit(b, 0)
+    assert np.array_equal(el.ln_unit_array(d), [el.ln_unit(x) for x in d.tolist()])
+
+
+def test_compiled_gives_the_same_doubles() -> None:
+    numba = pytest.importorskip("numba")
+    from sitl.kernels import compiled  # noqa: F401 - registers elementary's functions
+
+    @numba.njit(error_model="numpy")
+    def both(u, v, out):  # pragma: no cover - compiled
+        for i in range(u.shape[0]):  # a loop over an array: the vectorised code path
+            out[i, 0] = el.ln_unit(u[i])
+            out[i, 1], out[i, 2] = el.sincos_turns(v[i])
+
+    n = min(len(UNITS), len(TURNS))
+    u, v = np.array(UNITS[:n]), np.array(TURNS[:n])
+    out = np.zeros((n, 3))
+    both(u, v, out)
+    assert out[:, 0].tolist() == [el.ln_unit(x) for x in UNITS[:n]]
+    assert list(zip(out[:, 1].tolist(), out[:, 2].tolist(), strict=True)) == [
+        el.sincos_turns(x) for x in TURNS[:n]]
