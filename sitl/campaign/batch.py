@@ -73,6 +73,12 @@ def blocks() -> Any:
     return kb
 
 
+def estimator_blocks() -> Any:
+    """The sitl.kernels.estimator_blocks module (needs numba, as ``blocks``)."""
+    from sitl.kernels import estimator_blocks as keb
+    return keb
+
+
 def unsupported(spec: RunSpec) -> str | None:
     """Why the kernels cannot run a spec (None: they can)."""
     if not spec.attitude_only or spec.altitude_hold:
@@ -285,11 +291,11 @@ def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0
         block = kb.block_size(len(nav_lanes), 1 if serial else kc.threads())
         fly = kb.fly_blocks_serial if serial else kb.fly_blocks
         fly(nav_lanes, block, args[:kb.N_ARGS], out_f, out_i)
-    if len(est_lanes):
-        if serial:
-            kc.fly_serial(est_lanes, *args, out_f, out_i, np.zeros((1, 7)), False, est_out)
-        else:
-            kc.fly_lanes(est_lanes, *args, out_f, out_i, est_out)
+    if len(est_lanes):  # sitl.kernels.estimator_blocks: the IMU vectorised across lanes
+        keb = estimator_blocks()
+        block = keb.block_size(len(est_lanes), 1 if serial else kc.threads())
+        fly = keb.fly_est_blocks_serial if serial else keb.fly_est_blocks
+        fly(est_lanes, block, args, out_f, out_i, est_out)
     _check_stands(specs, out_i)
     return _rows(inp["stats"], out_f, out_i, est_out, args[1][:, kc.I_EST])
 

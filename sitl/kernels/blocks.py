@@ -24,16 +24,17 @@ taken out into short scalar passes over the lanes that need them:
    next update time (an integer division), goes on with the 11 % of draws whose three tries
    were all rejected (streams.in_ball_rest) and takes Rodrigues' sine and cosine
    (so3.rodrigues_coeffs), then the law, the mixer and the actuator model (vector:
-   so3.rodrigues_of, fcu.math.kernels.control, sitl.plant.forces_of_controls); a refused
-   request ends its lane (NAN);
+   so3.rodrigues_of, then ``_law``: fcu.math.kernels.control, sitl.plant.forces_of_controls,
+   on the measured attitude and rate stored in rows RB); a refused request ends its lane
+   (NAN);
 3. the disturbance (scalar, only when a lane draws one from its table) and one RK4 step for
    every lane (vector: sitl.plant.rk4_step).
 
 A lane that ends keeps its accumulator and its outcome; the block's arithmetic goes on over
 its state (never read again), so the other lanes are untouched. The block stops when every
 lane has ended or the run is over. Scope: compiled.py's navigation lanes (none, random, bias)
-without the estimator and without a history; batch.run_batch sends every other lane to
-compiled.fly_lanes.
+without the estimator and without a history; batch.run_batch sends the estimator lanes to
+sitl.kernels.estimator_blocks (the same stages, the IMU's and the estimator's in between).
 
 The block's state is two arrays (floats, integers) of BLOCK columns, its named parts views of
 their rows: the rows' offsets from one base are then constants, and LLVM proves that the
@@ -68,7 +69,7 @@ from sitl.kernels import streams, trace
 #: Lanes per block (the arrays of one block stay within the core's first-level cache).
 BLOCK = 32
 #: fly_blocks takes the first N_ARGS of sitl.campaign.batch's kernel arguments as one tuple
-#: (lf ... w0; the estimator constants that follow them are compiled.fly_lanes').
+#: (lf ... w0; the estimator constants that follow them are sitl.kernels.estimator_blocks').
 N_ARGS = 17
 
 #: Rows of a block's lane constants C (floats): Rd, Omega_d, dOmega_d, gains (kR, kW, c,
@@ -117,6 +118,12 @@ def _put3(A, r, l, v):  # pragma: no cover - compiled
 @numba.njit(inline="always")
 def _put4(A, r, l, v):  # pragma: no cover - compiled
     A[r, l], A[r + 1, l], A[r + 2, l], A[r + 3, l] = v
+
+
+@numba.njit(inline="always")
+def _put9(A, r, l, v):  # pragma: no cover - compiled
+    (A[r, l], A[r + 1, l], A[r + 2, l], A[r + 3, l], A[r + 4, l], A[r + 5, l], A[r + 6, l],
+     A[r + 7, l], A[r + 8, l]) = v
 
 
 @numba.njit(inline="always")
@@ -195,7 +202,7 @@ def _statistics(k, nb, C, I, Q, W, ST, SC, NEED, K):  # pragma: no cover - compi
 
 
 @numba.njit(inline="always")
-def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, spin2, P, J, Ji, robust, thrust, fmax,
+def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, RB, spin2, J, Ji, robust, thrust, fmax,
             k_rp, k_yaw):  # pragma: no cover - compiled
     """Stage 2 at sample k (t us): the controller updates of the lanes due at t
     (compiled._sample's branch ``t >= next_t``)."""
@@ -247,7 +254,7 @@ def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, spin2, P, J, Ji, robust, thrus
         if kind != streams.NAV_NONE:
             K[K_NMEAS, l] += 1
         DUE[l] = 1
-    for l in range(nb):  # vector: the law, the mixer, the actuator model
+    for l in range(nb):  # vector: the attitude and rate the law is given
         R = quat.quat_to_mat(_get4(Q, 0, l))
         w0, w1, w2 = _get3(W, 0, l)
         px, py, pz, cx, cy, cz = NV[0, l], NV[1, l], NV[2, l], NV[3, l], NV[4, l], NV[5, l]
@@ -257,11 +264,22 @@ def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, spin2, P, J, Ji, robust, thrus
         if measured:  # sitl.navigation.Navigation.measure (4.2)-(4.5)
             R0, R1, R2, R3, R4, R5, R6, R7, R8 = Rm
             w0, w1, w2 = w0 + cx, w1 + cy, w2 + cz
+        _put9(RB, 0, l, (R0, R1, R2, R3, R4, R5, R6, R7, R8))
+        _put3(RB, 9, l, (w0, w1, w2))
+    _law(k, nb, C, RB, FC, K, DUE, robust, J, Ji, thrust, fmax, k_rp, k_yaw)
+
+
+@numba.njit(inline="always")
+def _law(k, nb, C, RB, FC, K, DUE, robust, J, Ji, thrust, fmax, k_rp, k_yaw
+         ):  # pragma: no cover - compiled
+    """The law, the mixer and the actuator model of the lanes with DUE 1 at sample k, on the
+    attitude and rate in RB (rows 0-8: R, 9-11: Omega); a refused request ends its lane."""
+    for l in range(nb):  # vector: the law, the mixer, the actuator model
         kR, kW, c, dR, dE, a = (C[C_GAIN, l], C[C_GAIN + 1, l], C[C_GAIN + 2, l],
                                 C[C_GAIN + 3, l], C[C_GAIN + 4, l], C[C_GAIN + 5, l])
-        res = fk.control((R0, R1, R2, R3, R4, R5, R6, R7, R8), (w0, w1, w2),
-                         _get9(C, C_RD, l), _get3(C, C_WD, l), _get3(C, C_DWD, l), robust, J,
-                         Ji, kR, kW, c, dR, dE, a, thrust, fmax, k_rp, k_yaw)
+        res = fk.control(_get9(RB, 0, l), _get3(RB, 9, l), _get9(C, C_RD, l),
+                         _get3(C, C_WD, l), _get3(C, C_DWD, l), robust, J, Ji, kR, kW, c, dR,
+                         dE, a, thrust, fmax, k_rp, k_yaw)
         f0, f1, f2, f3 = sp.forces_of_controls(res[6], fmax)
         on = DUE[l] == 1
         ok = res[7]
@@ -300,36 +318,34 @@ def _step(nb, P, Q, W, F, FC, DM):  # pragma: no cover - compiled
         _put4(F, 0, l, f)
 
 
+@numba.njit(inline="always")
+def block_arrays():  # pragma: no cover - compiled
+    """A block's state: every float row in one array, every integer row in another, BLOCK
+    columns each, and their named parts as views of their rows (S, KI, then C, Q, W, F, FC,
+    DM, ST, SC, NV, RB; I, K, NEED, DUE). The rows' offsets from one base are constants and
+    nb <= BLOCK, so LLVM proves that the stages' rows never overlap instead of checking it
+    at run time before every loop (about 1,000 comparisons a loop with the rows as separate
+    arrays)."""
+    S = np.zeros((NC + 58, BLOCK))
+    KI = np.zeros((NIB + NK + 2, BLOCK), dtype=np.int64)
+    return (S, KI, S[0:NC], S[NC:NC + 4], S[NC + 4:NC + 7], S[NC + 7:NC + 11],
+            S[NC + 11:NC + 15], S[NC + 15:NC + 18], S[NC + 18:NC + 34], S[NC + 34:NC + 37],
+            S[NC + 37:NC + 46], S[NC + 46:NC + 58], KI[0:NIB], KI[NIB:NIB + NK],
+            KI[NIB + NK], KI[NIB + NK + 1])
+
+
 @numba.njit(cache=True, error_model="numpy")
 def fly_block(lanes, args, out_f, out_i):  # pragma: no cover - compiled
     """The lanes ``lanes`` (indices into lf / li, at most BLOCK of them, navigation lanes)
     flown together sample by sample; ``args``: the first N_ARGS of sitl.campaign.batch's
-    kernel arguments, as one tuple; their outputs into out_f, out_i as compiled.fly_lanes
+    kernel arguments, as one tuple; their outputs into out_f, out_i as compiled.fly_serial
     writes them."""
     (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps,
      period_us, w0) = args
-    # Every float row of the block in one array, every integer row in another, BLOCK columns
-    # each: the rows' offsets from one base are constants and nb <= BLOCK, so LLVM proves
-    # that the stages' rows never overlap instead of checking it at run time before every
-    # loop (about 1,000 comparisons a loop with the rows as separate arrays).
     if lanes.shape[0] > BLOCK:
         raise ValueError("fly_block flies at most BLOCK lanes")
     nb = min(lanes.shape[0], BLOCK)
-    S = np.zeros((NC + 46, BLOCK))
-    KI = np.zeros((NIB + NK + 2, BLOCK), dtype=np.int64)
-    C = S[0:NC]
-    Q = S[NC:NC + 4]
-    W = S[NC + 4:NC + 7]
-    F = S[NC + 7:NC + 11]
-    FC = S[NC + 11:NC + 15]
-    DM = S[NC + 15:NC + 18]
-    ST = S[NC + 18:NC + 34]
-    SC = S[NC + 34:NC + 37]
-    NV = S[NC + 37:NC + 46]
-    I = KI[0:NIB]
-    K = KI[NIB:NIB + NK]
-    NEED = KI[NIB + NK]
-    DUE = KI[NIB + NK + 1]
+    S, KI, C, Q, W, F, FC, DM, ST, SC, NV, RB, I, K, NEED, DUE = block_arrays()
     _load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K)
     tabled = False
     for l in range(nb):
@@ -339,7 +355,7 @@ def fly_block(lanes, args, out_f, out_i):  # pragma: no cover - compiled
         if nrun == 0 or k == n_steps:
             break
         t = k * h_us
-        _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, spin2, P, J, Ji, robust, thrust, fmax,
+        _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, RB, spin2, J, Ji, robust, thrust, fmax,
                 k_rp, k_yaw)
         if tabled:
             _disturb(t, nb, I, DM, K, dtab, period_us)

@@ -24,9 +24,10 @@ Speed (benchmarks/README.md, "Compiled kernels"): every call is inlined into the
 inliner threshold raised, ``INLINE_THRESHOLD``), and ``WAYS`` lanes are flown together, one
 plant sample of each in turn (``_fly``): their latency-bound chains (the RK4 stages, the law,
 the mixer) overlap in the core, while each lane's arithmetic stays its own (the same bits alone
-or together, tests/unit/test_kernels.py). The navigation lanes of a batch go faster still in
-sitl.kernels.blocks (vectorised across lanes); this module's loop flies the estimator lanes
-and the single vehicle.
+or together, tests/unit/test_kernels.py). A batch's lanes go faster still in
+sitl.kernels.blocks (navigation lanes) and sitl.kernels.estimator_blocks (estimator lanes),
+vectorised across lanes; this module's loop flies the single vehicle (with its history) and
+is the lane-by-lane reference the blocks are tested against.
 
 The loop is sitl.loop.simulate's with the InProcessSide (read them): at every plant step,
 the statistics of the sample, then at a controller update the state checks (NAN, DIVERGED),
@@ -50,7 +51,6 @@ from pathlib import Path
 import llvmlite.binding as llvm
 import numba
 import numpy as np
-from numba import prange
 from numba.extending import register_jitable
 
 from fcu.math import estimator as fe
@@ -327,21 +327,6 @@ def _fly(i, j, n, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf,
         _finish(j, Sb, spin2, out_f, out_i)
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def fly_lanes(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2,
-              h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i,
-              est_out):  # pragma: no cover - compiled
-    """The lanes ``lanes`` (indices into lf / li), WAYS at a time (_fly), spread over the
-    cores (prange)."""
-    hist = np.zeros((1, 7))
-    n = lanes.shape[0]
-    for m in prange((n + WAYS - 1) // WAYS):
-        c = min(WAYS, n - WAYS * m)
-        _fly(lanes[WAYS * m], lanes[WAYS * m + c - 1], c, lf, li, dtab, P, J, Ji, robust,
-             thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps, period_us, w0, EK, EM, IMF,
-             PER, out_f, out_i, hist, False, est_out)
-
-
 @numba.njit(cache=True, error_model="numpy")
 def fly_serial(lanes, lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2,
                h_us, n_steps, period_us, w0, EK, EM, IMF, PER, out_f, out_i, hist, keep,
@@ -378,10 +363,10 @@ def history_trace(q_hist, w_hist, n, Rd_hist, Wd_hist, W11, W12, W22, r, exists,
 
 
 def set_threads(n: int) -> None:
-    """Use n threads for fly_lanes (at most numba's NUMBA_NUM_THREADS)."""
+    """Use n threads for the kernels' parallel loops (at most numba's NUMBA_NUM_THREADS)."""
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
 
 
 def threads() -> int:
-    """The threads fly_lanes and sitl.kernels.blocks.fly_blocks use now."""
+    """The threads the kernels' parallel loops (sitl.kernels.blocks, estimator_blocks) use now."""
     return numba.get_num_threads()

@@ -156,11 +156,24 @@ def errors(qt: tuple[float, float, float, float], qe: tuple[float, float, float,
     sitl.estimation.EstimationRecord.arrays' rate error, in their numpy order of operations;
     tests/unit/test_kernels_estimator.py checks the bits): the attitude error angle (deg)
     between the true qt and the estimated qe, and |we - wt| (deg/s)."""
+    n, c, ew = error_parts(qt, qe, wt, we)
+    return angle_deg(n, c), ew
+
+
+def error_parts(qt: tuple[float, float, float, float], qe: tuple[float, float, float, float],
+                wt: tuple[float, float, float], we: tuple[float, float, float]
+                ) -> tuple[float, float, float]:
+    """``errors`` up to its atan2 (sitl.kernels.estimator_blocks vectorises this part): the
+    error quaternion's |vector part| and |scalar part|, and |we - wt| (deg/s)."""
     c, vx, vy, vz = fe.error_quat(qt, qe)
-    n = math.sqrt(vx * vx + vy * vy + vz * vz)
     dx, dy, dz = we[0] - wt[0], we[1] - wt[1], we[2] - wt[2]
-    return (math.degrees(2.0 * math.atan2(n, abs(c))),
+    return (math.sqrt(vx * vx + vy * vy + vz * vz), abs(c),
             math.degrees(math.sqrt(dx * dx + dy * dy + dz * dz)))
+
+
+def angle_deg(n: float, c: float) -> float:
+    """The rotation angle (deg) of an error quaternion with |vector part| n, |scalar part| c."""
+    return math.degrees(2.0 * math.atan2(n, c))
 
 
 def attitude_errors_deg(qt: np.ndarray, qe: np.ndarray) -> np.ndarray:
@@ -178,4 +191,4 @@ def attitude_errors_deg(qt: np.ndarray, qe: np.ndarray) -> np.ndarray:
 
 #: The functions the kernels compile (with sitl.imu's and fcu.math.estimator's; vec.mtv is
 #: registered here: the lane's specific force).
-KERNELS = (sense, stand, stand_aligned, errors, mtv)
+KERNELS = (sense, stand, stand_aligned, errors, error_parts, angle_deg, mtv)

@@ -140,3 +140,78 @@ def test_block_lanes_are_the_reference_runs_on_the_plants_other_paths(variant: s
         specs.append(sp)
     rows = cb.run_batch(specs, threads=1)
     assert rows == [cb.row_of_result(run(sp)) for sp in specs]
+
+
+def _est_specs(n: int, dur_us: int = 300_000) -> list:
+    out = []
+    for i in range(n):
+        rng = random.Random(f"est-blocks:{i}")
+        rv, om = cc._axes_ic(rng.uniform(0.0, 60.0), rng.uniform(0.0, 60.0), rng)
+        out.append(cc.Case(STABLE, (4000, 1000, 2500, 10_000)[i % 4], "random-axes", rv, om,
+                           "estimator", i, ("none", "constant", "random")[i % 3],
+                           "robust", dur_us, 1000, 0.2, VID,
+                           stand_us=(0, 200_000)[i % 2]).spec(VEH))
+    return out
+
+
+def _est_bad_inputs() -> dict:
+    """Estimator lanes (Ts 4, 1, 2.5 and 10 ms: IMU periods of 1 ms and 0.5 ms, sensed at
+    every plant sample; stands of 0 and 0.2 s at least) with the early ends: a NaN attitude
+    (its stand never aligns: STAND_FAILED, no sample), a spin above the limit at release
+    (DIVERGED at the first check), a request the mixer refuses (an infinite gain: NAN at the
+    first law update), a rate that overflows within the first step."""
+    inp = cb._inputs(_est_specs(10))
+    lf = inp["args"][0]
+    lf[1, kc.F_Q:kc.F_Q + 4] = math.nan
+    lf[3, kc.F_W] = math.radians(2500.0)
+    lf[5, kc.F_KR] = math.inf
+    lf[8, kc.F_W] = 1e200
+    return inp
+
+
+def _fly_est(inp: dict, lanes: np.ndarray, block: int | None = None, parallel: bool = False
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The lanes through the lane loop (block None) or sitl.kernels.estimator_blocks."""
+    from sitl.kernels import estimator_blocks as keb
+
+    N = inp["n"]
+    out_f, out_i = np.zeros((N, kc.NO)), np.zeros((N, 3), dtype=np.int64)
+    est_out = np.zeros_like(inp["est_out"])
+    if block is None:
+        kc.fly_serial(lanes, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, est_out)
+    else:
+        fly = keb.fly_est_blocks if parallel else keb.fly_est_blocks_serial
+        fly(lanes, block, inp["args"], out_f, out_i, est_out)
+    return out_f, out_i, est_out
+
+
+def _same_est(a: tuple, b: tuple, lanes: np.ndarray) -> None:
+    _same(a[:2], b[:2], lanes)
+    assert np.array_equal(a[2][lanes], b[2][lanes], equal_nan=True)  # the estimation rows
+
+
+@pytest.mark.parametrize("block", [1, 3, 4, 32, 64])  # 64: clamped to BLOCK
+def test_estimator_blocks_fly_every_lane_as_the_lane_loop_does(block: int) -> None:
+    """sitl.kernels.estimator_blocks against compiled._fly's estimator lanes (held to the
+    reference runner by test_kernels_estimator.py): outputs, outcomes and every estimation
+    row to the bit, with the stands flown in the block too."""
+    inp = _est_bad_inputs()
+    lanes = np.arange(inp["n"], dtype=np.int64)
+    ref = _fly_est(inp, lanes)
+    _same_est(_fly_est(inp, lanes, block), ref, lanes)
+    from sitl.kernels import estimator_lane as el
+    out = ref[1][:, 1]
+    assert out[1] == el.STAND_FAILED and ref[1][1, 0] == 0
+    assert out[3] == kc.DIVERGED and out[5] == kc.NAN and out[8] in (kc.NAN, kc.DIVERGED)
+    assert (out[[0, 2, 4, 6, 7, 9]] == kc.RUNNING).all()
+    assert (ref[1][[0, 2, 4, 6, 7, 9], 2] > 250).all()  # estimation rows were written
+
+
+def test_an_estimator_lane_is_the_same_in_any_company_and_on_both_cores() -> None:
+    inp = _est_bad_inputs()
+    lanes = np.arange(inp["n"], dtype=np.int64)
+    whole = _fly_est(inp, lanes, 32)
+    rng = np.random.default_rng(11)
+    for _ in range(2):  # a shuffled subset, in blocks of 3, over both threads
+        sub = rng.permutation(lanes)[:7]
+        _same_est(_fly_est(inp, sub, 3, parallel=True), whole, sub)
