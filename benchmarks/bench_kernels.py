@@ -120,8 +120,8 @@ def lanes(duration_s: float, sizes: list[int], ref_n: int) -> list[dict[str, Any
                          "threads": th, "veh_s_per_s": n * duration_s / t,
                          "setup_share": inp_t / t,
                          "ns_per_vehicle_step": t / (n * duration_s * 1000) * 1e9 * th})
-    # estimator lanes (--nav estimator, sitl.kernels.estimator_lane: no stand here), the
-    # largest batch
+    # estimator lanes (--nav estimator, sitl.kernels.estimator_blocks; the stand included:
+    # these specs' stand_us is 0, the estimator's own alignment time), the largest batch
     n = sizes[-1]
     specs = [replace(sp, nav="estimator") for sp in _specs(n, duration_s)]
     cb.run_batch(specs[:2], threads=1)
@@ -273,6 +273,9 @@ pre = (np.arange(n, dtype=np.int64),) if "lanes" in params else ()  # lane indic
 kb = None  # the navigation lanes' blocks (sitl.kernels.blocks), where the tree has them
 if not est and importlib.util.find_spec("sitl.kernels.blocks") is not None:
     from sitl.kernels import blocks as kb
+keb = None  # the estimator lanes' blocks (sitl.kernels.estimator_blocks), likewise
+if est and importlib.util.find_spec("sitl.kernels.estimator_blocks") is not None:
+    from sitl.kernels import estimator_blocks as keb
 imu = None
 if est and new:
     specs = [replace(sp, nav="estimator") for sp in specs]
@@ -290,6 +293,9 @@ for _ in range(5):
     t0 = time.thread_time()
     if kb is not None:
         kb.fly_blocks_serial(pre[0], kb.block_size(n, 1), inp["args"][:kb.N_ARGS], out_f, out_i)
+    elif keb is not None:
+        keb.fly_est_blocks_serial(pre[0], keb.block_size(n, 1), inp["args"], out_f, out_i,
+                                  *extra)
     else:
         kc.fly_serial(*pre, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, *extra)
     best = min(best, time.thread_time() - t0)
