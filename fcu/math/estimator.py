@@ -470,10 +470,24 @@ def integrate(q: Quat, b: Vec3, ox: float, oy: float, oz: float, spin: float, ex
               ) -> tuple[Quat, Vec3, bool]:
     """The bias (32b) and attitude (32a) updates of one sample: (q, b_hat, ok); ok False
     when the quaternion left 0.5 < |q|^2 < 2 (the caller resets; q is then unchanged).
-    Plain floats: compiled into sitl.kernels.compiled too."""
+    Plain floats: compiled into sitl.kernels.compiled too; ``integrate_rate``, the half
+    angle's sine and cosine, ``integrate_rotate`` (sitl.kernels.estimator_blocks takes the
+    two libm calls between them out of its vectorised loops)."""
+    bx, by, bz, rx, ry, rz, th = integrate_rate(b, ox, oy, oz, spin, ex, ey, ez, dt, k)
+    sh = ch = 0.0
+    if th > 1e-12:
+        sh, ch = math.sin(0.5 * th), math.cos(0.5 * th)
+    q2, ok = integrate_rotate(q, rx, ry, rz, th, sh, ch, dt)
+    return (q2 if ok else q), (bx, by, bz), ok
+
+
+def integrate_rate(b: Vec3, ox: float, oy: float, oz: float, spin: float, ex: float,
+                   ey: float, ez: float, dt: float, k: tuple[float, ...]
+                   ) -> tuple[float, float, float, float, float, float, float]:
+    """``integrate``'s first part: the bias update (32b), clamped, and the rotation rate of
+    (32a) with the angle it turns through in dt: (b_hat (3), rate (3) rad/s, angle rad)."""
     (kP, kI, ka, km, g, g_lo, g_hi, band_inv, tau, rate_inv, bias_rate, bias_max,
      berr2, clip, grange, arange, dt_max, sin_dis, dis_s, hold_us, frozen_n) = k
-    w, x, y, z = q
     bx, by, bz = b
     # (32b): learn the bias only at low rates and while the correction is small (a large
     # transient, e.g. after a jump, would wind the integrator up); clamp.
@@ -482,27 +496,56 @@ def integrate(q: Quat, b: Vec3, ox: float, oy: float, oz: float, spin: float, ex
         bx = min(bias_max, max(-bias_max, bx - kb * ex))
         by = min(bias_max, max(-bias_max, by - kb * ey))
         bz = min(bias_max, max(-bias_max, bz - kb * ez))
-    # (32a): R_hat' = R_hat (omega_y - b_hat + k_P omega_mes)^, integrated exactly for a
-    # rate constant over the sample: q <- q (x) (cos(th/2), sin(th/2) u).
+    # (32a): R_hat' = R_hat (omega_y - b_hat + k_P omega_mes)^
     rx, ry, rz = ox + kP * ex, oy + kP * ey, oz + kP * ez
-    th = math.sqrt(rx * rx + ry * ry + rz * rz) * dt
+    return bx, by, bz, rx, ry, rz, math.sqrt(rx * rx + ry * ry + rz * rz) * dt
+
+
+def integrate_rotate(q: Quat, rx: float, ry: float, rz: float, th: float, sh: float,
+                     ch: float, dt: float) -> tuple[Quat, bool]:
+    """``integrate``'s second part: (32a) integrated exactly for the rate r constant over dt,
+    q <- q (x) (cos(th/2), sin(th/2) r/|r|), given sh = sin(th/2) and ch = cos(th/2) (unused
+    when th <= 1e-12); (q normalised, ok: False when |q|^2 left (0.5, 2))."""
+    w, x, y, z = q
+    s = 0.5 * dt
+    c = 1.0
     if th > 1e-12:
-        s = math.sin(0.5 * th) * dt / th
-        c = math.cos(0.5 * th)
-    else:
-        s, c = 0.5 * dt, 1.0
+        s = sh * dt / th
+        c = ch
     px, py, pz = s * rx, s * ry, s * rz
     nw = w * c - x * px - y * py - z * pz
     nx = w * px + x * c + y * pz - z * py
     ny = w * py - x * pz + y * c + z * px
     nz = w * pz + x * py - y * px + z * c
     n = nw * nw + nx * nx + ny * ny + nz * nz
-    if not (0.5 < n < 2.0):
-        return q, (bx, by, bz), False
+    ok = 0.5 < n < 2.0
     n = 1.0 / math.sqrt(n)
     if nw < 0.0:
         n = -n
-    return (nw * n, nx * n, ny * n, nz * n), (bx, by, bz), True
+    return (nw * n, nx * n, ny * n, nz * n), ok
+
+
+def accel_policy(has_a: bool, anf: float, wa: float, off: bool, dt: float, anorm: float,
+                 dis_t: float, disagree: bool, dis_s: float
+                 ) -> tuple[float, float, bool, bool, bool]:
+    """The accelerometer's bookkeeping after one aligned update (``correction``'s anf, wa,
+    off): (the low-passed |a|, the disagreement time s, the accel_disagree flag, whether the
+    sample was gated, whether the flag was raised now)."""
+    gated = raised = False
+    if has_a:
+        anorm = anf
+        if wa > 0.0:
+            if off:
+                dis_t += dt
+                if dis_t >= dis_s and not disagree:
+                    disagree = True
+                    raised = True
+            elif dis_t:
+                dis_t = 0.0
+                disagree = False
+        else:
+            gated = True
+    return anorm, dis_t, disagree, gated, raised
 
 
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
@@ -613,19 +656,12 @@ def update_state(st: tuple, t_us: int, gx: float, gy: float, gz: float, has_a: b
     q2, b2, rate2, anf, wa, off, mag_used, ok = advance(q, b, anorm, dt, gx, gy, gz, has_a,
                                                         (ax, ay, az), has_m, (mx, my, mz),
                                                         k, km)
-    if has_a:
-        anorm = anf
-        if wa > 0.0:
-            if off:
-                dis_t += dt
-                if dis_t >= k[18] and not disagree:
-                    disagree = True
-                    cnt = bump(cnt, C_DISAGREE)
-            elif dis_t:
-                dis_t = 0.0
-                disagree = False
-        else:
-            cnt = bump(cnt, C_GATED)
+    anorm, dis_t, disagree, gated, raised = accel_policy(has_a, anf, wa, off, dt, anorm, dis_t,
+                                                         disagree, k[18])
+    if raised:
+        cnt = bump(cnt, C_DISAGREE)
+    if gated:
+        cnt = bump(cnt, C_GATED)
     if not mag_used:
         cnt = bump(cnt, C_MAG_DISAGREE)
     if not ok:  # AttitudeEstimator.reset
@@ -657,6 +693,6 @@ def rotvec_between(qa: Quat, qb: Quat) -> Vec3:
 
 
 #: The functions the SITL's kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (correction, integrate, in_range, mag_valid, align_add, align_finish, mag_term,
-           advance, euler_to_quat, error_quat, rotvec_between, bump, cleared_state, initial_state,
-           state_degraded, update_state)
+KERNELS = (correction, integrate, integrate_rate, integrate_rotate, accel_policy, in_range,
+           mag_valid, align_add, align_finish, mag_term, advance, euler_to_quat, error_quat,
+           rotvec_between, bump, cleared_state, initial_state, state_degraded, update_state)

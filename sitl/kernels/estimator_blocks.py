@@ -57,10 +57,12 @@ NU = 49
 #: last sample time (us), whether there is one, estimation rows written, the IMU period (us),
 #: the IMU's key (k0, then the gyro's, accel's and mag's salted k1), this period's flags, the
 #: sensor time of this period (us), the stand's grid, minimum and limit (us), the sensor time
-#: at which the estimator was first aligned (-1: not yet).
+#: at which the estimator was first aligned (-1: not yet), this period's common-path flags
+#: (1: on the common path, 2: the accelerometer disagrees).
 (E_TREL, E_NEXTZ, E_N, E_X, E_LT, E_HAS, E_NEST, E_EPER, E_K0, E_K1, E_FLAG, E_T, E_GRID,
- E_MIN, E_LIMIT, E_ALIGNED_AT) = (0, 1, 2, 5, 8, 9, 10, 11, 12, 13, 16, 17, 18, 19, 20, 21)
-NE = 22
+ E_MIN, E_LIMIT, E_ALIGNED_AT, E_FAST) = (0, 1, 2, 5, 8, 9, 10, 11, 12, 13, 16, 17, 18, 19, 20,
+                                        21, 22)
+NE = 23
 #: The estimator's state (fcu.math.estimator.update_state's tuple) in rows: floats EF (q 4,
 #: b_hat 3, rate 3, low-passed |a|, the alignment's sums 9, the last gyro 3, the
 #: disagreement time), integers EI (t0, has_t, aligned, the alignment's started, t0, n and mag
@@ -70,6 +72,11 @@ NEF = 24
 EI_T0, EI_HAS, EI_ALIGNED, EI_AL, EI_CNT, EI_DEG, EI_SAME, EI_HASL, EI_DIS = (
     0, 1, 2, 3, 7, 20, 21, 22, 23)
 NEI = 24
+#: Rows of the estimator's common path (``_fast_begin``): omega_y - b_hat (3), the new b_hat
+#: (3), the rotation rate (3), its angle over dt, the new |a| low-passed, the accel weight,
+#: dt (s), the half angle's sine and cosine.
+X_O, X_B, X_R, X_TH, X_ANF, X_WA, X_DT, X_SH, X_CH = 0, 3, 6, 9, 10, 11, 12, 13, 14
+NX = 15
 #: This period's flags (E_FLAG): due, lost (2 bits), gyro, accel, mag sampled; a lane whose
 #: stand is over (released or failed).
 F_DUE, F_LOST, F_G, F_A, F_M, F_RELEASED = 1, 2, 8, 16, 32, 64
@@ -233,14 +240,92 @@ def _sense(nb, Q, W, F, U, E, IMF, PER):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always")
-def _update_estimates(nb, Q, U, E, EF, EI, EK, EM, IMF):  # pragma: no cover - compiled
-    """The scalar rest of estimator_lane.sense for the lanes due and not lost: the
-    magnetometer's read where it is due, then the estimator's update on a gyro sample
-    (fcu.math.estimator.update_state, with its policy branches and libm calls)."""
+def _fast_begin(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
+    """The estimator's update up to its sine and cosine (vector), for the lanes whose gyro
+    was sampled and whose update takes update_state's common path: aligned, time forward,
+    every sample in range, no clip, no frozen gyro, no gap, no magnetometer this period
+    (the others take update_state whole, ``_update_estimates``). fcu.math.estimator's
+    ``correction`` and ``integrate_rate`` into X; E_FAST says which lanes."""
+    clip, grange, arange, dt_max = EK[13], EK[14], EK[15], EK[16]
+    for l in range(nb):  # vector
+        fl = E[E_FLAG, l]
+        gx, gy, gz = U[U_Y, l], U[U_Y + 1, l], U[U_Y + 2, l]
+        ax, ay, az = U[U_Y + 3, l], U[U_Y + 4, l], U[U_Y + 5, l]
+        has_a = fl & F_A != 0
+        t, t0 = E[E_T, l], EI[EI_T0, l]
+        dt = (t - t0) * 1e-6
+        fast = (fl & (F_DUE + 3 * F_LOST + F_G + F_M) == F_DUE + F_G
+                and EI[EI_HAS, l] != 0 and EI[EI_ALIGNED, l] != 0 and t > t0
+                and fe.in_range(gx, gy, gz, grange)
+                and (fe.in_range(ax, ay, az, arange) or not has_a)
+                and -clip < gx < clip and -clip < gy < clip and -clip < gz < clip
+                and not (EI[EI_HASL, l] != 0 and gx == EF[EF_LAST, l]
+                         and gy == EF[EF_LAST + 1, l] and gz == EF[EF_LAST + 2, l])
+                and dt <= dt_max)
+        b = kb._get3(EF, EF_B, l)
+        (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa, off) = fe.correction(
+            kb._get4(EF, EF_Q, l), b, EF[EF_AN, l], dt, gx, gy, gz, has_a, (ax, ay, az), EK)
+        bx, by, bz, rx, ry, rz, th = fe.integrate_rate(b, ox, oy, oz, spin, ex, ey, ez, dt, EK)
+        kb._put3(X, X_O, l, (ox, oy, oz))
+        kb._put3(X, X_B, l, (bx, by, bz))
+        kb._put3(X, X_R, l, (rx, ry, rz))
+        X[X_TH, l], X[X_ANF, l], X[X_WA, l], X[X_DT, l] = th, anf, wa, dt
+        E[E_FAST, l] = (1 if fast else 0) + (2 if off else 0)
+
+
+@numba.njit(inline="always")
+def _fast_sincos(nb, E, X):  # pragma: no cover - compiled
+    """The common path's two libm calls (fcu.math.estimator.integrate's sine and cosine of
+    the half angle), scalar."""
+    for l in range(nb):
+        th = X[X_TH, l]
+        if E[E_FAST, l] & 1 != 0 and th > 1e-12:
+            X[X_SH, l], X[X_CH, l] = math.sin(0.5 * th), math.cos(0.5 * th)
+
+
+@numba.njit(inline="always")
+def _fast_end(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
+    """The common path's rest (vector): ``integrate_rotate`` and ``accel_policy``, stored
+    as update_state stores them (its state after an accepted sample) where the quaternion
+    stayed in bounds; a lane whose did not is left to update_state (E_FAST cleared)."""
+    dis_s = EK[18]
+    for l in range(nb):  # vector
+        ff = E[E_FAST, l]
+        fast = ff & 1 != 0
+        q2, ok = fe.integrate_rotate(kb._get4(EF, EF_Q, l), X[X_R, l], X[X_R + 1, l],
+                                     X[X_R + 2, l], X[X_TH, l], X[X_SH, l], X[X_CH, l],
+                                     X[X_DT, l])
+        anorm, dis_t, disagree, gated, raised = fe.accel_policy(
+            E[E_FLAG, l] & F_A != 0, X[X_ANF, l], X[X_WA, l], ff & 2 != 0, X[X_DT, l],
+            EF[EF_AN, l], EF[EF_DIS, l], EI[EI_DIS, l] != 0, dis_s)
+        if fast and ok:
+            kb._put4(EF, EF_Q, l, q2)
+            kb._put3(EF, EF_B, l, kb._get3(X, X_B, l))
+            kb._put3(EF, EF_RATE, l, kb._get3(X, X_O, l))
+            kb._put3(EF, EF_LAST, l, (U[U_Y, l], U[U_Y + 1, l], U[U_Y + 2, l]))
+            EF[EF_AN, l], EF[EF_DIS, l] = anorm, dis_t
+            EI[EI_T0, l], EI[EI_SAME, l], EI[EI_HASL, l] = E[E_T, l], 0, 1
+            EI[EI_DIS, l] = 1 if disagree else 0
+            EI[EI_CNT + fe.C_SAMPLES, l] += 1
+            EI[EI_CNT + fe.C_GATED, l] += 1 if gated else 0
+            EI[EI_CNT + fe.C_DISAGREE, l] += 1 if raised else 0
+        if fast and not ok:
+            E[E_FAST, l] = 0
+
+
+@numba.njit(inline="always")
+def _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF):  # pragma: no cover - compiled
+    """The rest of estimator_lane.sense for the lanes due and not lost: the estimator's
+    common path across lanes (``_fast_begin``, ``_fast_sincos``, ``_fast_end``), then
+    (scalar) the magnetometer's read where it is due and, on a gyro sample off the common
+    path, fcu.math.estimator.update_state whole (its policy branches and libm calls)."""
+    _fast_begin(nb, U, E, EF, EI, X, EK)
+    _fast_sincos(nb, E, X)
+    _fast_end(nb, U, E, EF, EI, X, EK)
     mo = estimator_lane.IM_MAG
     for l in range(nb):
         fl = E[E_FLAG, l]
-        if fl & (F_DUE + 3 * F_LOST) != F_DUE:
+        if fl & (F_DUE + 3 * F_LOST) != F_DUE or E[E_FAST, l] & 1 != 0:
             continue
         took_m = fl & F_M != 0
         mx = my = mz = 0.0
@@ -260,7 +345,7 @@ def _update_estimates(nb, Q, U, E, EF, EI, EK, EM, IMF):  # pragma: no cover - c
 
 
 @numba.njit(inline="always")
-def _stand(nb, Q, Z, U, E, K, EF, EI, EK, EM, IMF, PER):  # pragma: no cover - compiled
+def _stand(nb, Q, Z, U, E, K, EF, EI, X, EK, EM, IMF, PER):  # pragma: no cover - compiled
     """estimator_lane.stand_aligned for every lane of the block at once: each lane's IMU and
     estimator on its held initial attitude (Q; zero rate and rotor forces: Z) every IMU period
     of its own until its estimator is aligned, the stand's minimum has passed and the time
@@ -285,7 +370,7 @@ def _stand(nb, Q, Z, U, E, K, EF, EI, EK, EM, IMF, PER):  # pragma: no cover - c
         if nd == 0:
             break
         _sense(nb, Q, Z, Z, U, E, IMF, PER)
-        _update_estimates(nb, Q, U, E, EF, EI, EK, EM, IMF)
+        _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF)
         for l in range(nb):
             if E[E_FLAG, l] & F_DUE != 0:
                 if E[E_ALIGNED_AT, l] < 0 and EI[EI_ALIGNED, l] != 0:
@@ -296,7 +381,7 @@ def _stand(nb, Q, Z, U, E, K, EF, EI, EK, EM, IMF, PER):  # pragma: no cover - c
 
 
 @numba.njit(inline="always")
-def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, EK, EM, IMF):  # pragma: no cover - compiled
+def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF):  # pragma: no cover - compiled
     """Stage 2's scalar pass at sample k (t us): lost lanes end; the estimators' updates
     (``_update_estimates``); the lanes whose law is due at this Ts (DUE 1)."""
     for l in range(nb):
@@ -313,7 +398,7 @@ def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, EK, EM, IMF):  # pragma: no 
             ts = I[kb.I_TS, l]
             E[E_NEXTZ, l] = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
             DUE[l] = 1
-    _update_estimates(nb, Q, U, E, EF, EI, EK, EM, IMF)
+    _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF)
 
 
 @numba.njit(inline="always")
@@ -349,12 +434,14 @@ def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - com
         raise ValueError("fly_est_block flies at most BLOCK lanes")
     nb = min(lanes.shape[0], BLOCK)
     S, KI, C, Q, W, F, FC, DM, ST, SC, NV, RB, I, K, NEED, DUE = kb.block_arrays()
-    U = np.zeros((NU + NEF + 3 + 4, BLOCK))
+    U = np.zeros((NU + NEF + 3 + 4 + NX, BLOCK))
     E = np.zeros((NE + NEI, BLOCK), dtype=np.int64)
-    EF, ERR, Z, EI = U[NU:NU + NEF], U[NU + NEF:NU + NEF + 3], U[NU + NEF + 3:], E[NE:]
+    EF, ERR, Z, X = (U[NU:NU + NEF], U[NU + NEF:NU + NEF + 3], U[NU + NEF + 3:NU + NEF + 7],
+                     U[NU + NEF + 7:])
+    EI = E[NE:]
     kb._load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K)
     _load_imu(lanes, lf, li, EK, U, E, EF, EI)
-    _stand(nb, Q, Z, U, E, K, EF, EI, EK, EM, IMF, PER)
+    _stand(nb, Q, Z, U, E, K, EF, EI, X, EK, EM, IMF, PER)
     tabled = False
     for l in range(nb):
         tabled = tabled or I[kb.I_TABLE, l] != 0
@@ -365,7 +452,7 @@ def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - com
         t = k * h_us
         if _due(k, t, nb, Q, W, E, K, spin2):
             _sense(nb, Q, W, F, U, E, IMF, PER)
-            _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, EK, EM, IMF)
+            _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF)
             _record(nb, I, Q, W, E, EF, DUE, RB, ERR, est_out)
             kb._law(k, nb, C, RB, FC, K, DUE, robust, J, Ji, thrust, fmax, k_rp, k_yaw)
         if tabled:

@@ -146,7 +146,10 @@ def _est_specs(n: int, dur_us: int = 300_000) -> list:
     out = []
     for i in range(n):
         rng = random.Random(f"est-blocks:{i}")
-        rv, om = cc._axes_ic(rng.uniform(0.0, 60.0), rng.uniform(0.0, 60.0), rng)
+        # rates up to 400 deg/s: above the estimator's accel gate (2 rad/s) and bias-learning
+        # limit, so its update leaves the common path's defaults (estimator_blocks' _fast_*)
+        rv, om = cc._axes_ic(rng.uniform(0.0, 60.0), rng.uniform(0.0, (60.0, 400.0)[i % 3 > 0]),
+                             rng)
         out.append(cc.Case(STABLE, (4000, 1000, 2500, 10_000)[i % 4], "random-axes", rv, om,
                            "estimator", i, ("none", "constant", "random")[i % 3],
                            "robust", dur_us, 1000, 0.2, VID,
