@@ -271,8 +271,13 @@ class AttitudeEstimator:
                                             mag[1], mag[2], ex, ey, ez, self._km)
             if not mag_used:
                 cnt.mag_disagree += 1
-        q, b, ok = integrate(q0, self._b, ox, oy, oz, spin, ex, ey, ez, dt, k)
-        self._b = b
+        # ``integrate``, written out (one call less on the interpreted hot path)
+        bx, by, bz, rx, ry, rz, th = integrate_rate(self._b, ox, oy, oz, spin, ex, ey, ez, dt, k)
+        sh = ch = 0.0
+        if th > 1e-12:
+            sh, ch = math.sin(0.5 * th), math.cos(0.5 * th)
+        q, ok = integrate_rotate(q0, rx, ry, rz, th, sh, ch, dt)
+        self._b = (bx, by, bz)
         self._rate = (ox, oy, oz)
         if not ok:  # cannot happen with finite, range-checked inputs
             self.reset()
