@@ -34,6 +34,7 @@ from fcu.math.laws import RobustLaw
 from fcu.math.mixer import QuadXMixer
 from fcu.math.vec import inv_sym
 from sitl import estimation
+from sitl import imu as si
 from sitl.altitude import HoverThrust
 from sitl.campaign import stats as campaign_stats
 from sitl.campaign.stats import TraceStats
@@ -181,8 +182,9 @@ def _inputs(specs: Sequence[RunSpec]) -> dict[str, Any]:
         li[i, K.I_TS] = sp.ts_us
         li[i, K.I_NAV] = _NAV[sp.nav]
         li[i, K.I_K0], li[i, K.I_K1] = nav.key
-        if estimation.uses_estimator(sp.nav):
-            _estimator_lane(lf, li, i, sp, cfg)
+    est = [i for i, sp in enumerate(specs) if estimation.uses_estimator(sp.nav)]
+    if est:
+        _estimator_lanes(lf, li, np.array(est), [specs[i] for i in est], cfg)
     stats = TraceStats(ellipses, h_us, n_steps + 1, s0.settle_fraction)
     P = step_constants(cfg, plant.h, plant.rotor_torque, plant.J_inv, plant._lag_half,
                        plant._lag_full)
@@ -196,20 +198,33 @@ def _inputs(specs: Sequence[RunSpec]) -> dict[str, Any]:
             "est_out": np.zeros((N, n_est, 2))}
 
 
-def _estimator_lane(lf: np.ndarray, li: np.ndarray, i: int, spec: RunSpec,
-                    cfg: PlantConfig) -> None:
-    """Lane i flies spec on the estimator (sitl.runner.EstimatorSide): its IMU's power-up
-    state (the very Imu the reference runner builds), IMU period, stand and stream key."""
+def _estimator_lanes(lf: np.ndarray, li: np.ndarray, idx: np.ndarray, specs: list[RunSpec],
+                     cfg: PlantConfig) -> None:
+    """Lanes idx fly specs on the estimator (sitl.runner.EstimatorSide): each one's IMU's
+    power-up state (M and b_0 of each triad, the rotor phases: what the Imu the reference
+    runner builds, sitl.estimation.make_imu, draws at construction), IMU period, stand and
+    stream key. The power-up draws of every lane at once: sitl.imu.power_up and
+    rotor_phases on numpy arrays of the lanes' base words (the same integers, and doubles
+    element by element; tests/unit/test_kernels_estimator.py), the batch's one IMU
+    configuration from one Imu."""
     K = kernels()
-    imu = estimation.make_imu(cfg, spec.seed)
-    st = estimator_lane.imu_state(imu)
-    flat = [*st[0], *st[1], *st[2], *st[3], *st[4], *st[5], *st[6]]
-    lf[i, K.F_IMU:K.F_IMU + len(flat)] = flat
-    li[i, K.I_EST] = 1
-    li[i, K.I_EPER] = EstimatorSide.period_of(imu.gyro.period_us, spec.ts_us,
-                                              spec.plant_step_us)
-    li[i, K.I_STAND] = spec.stand_us
-    li[i, K.I_IK0], li[i, K.I_IK1] = imu.key
+    imu = estimation.make_imu(cfg, specs[0].seed)
+    keys = np.array([si.imu_key(sp.seed) for sp in specs], dtype=np.uint64).reshape(-1, 2)
+    base = streams.base_word(keys[:, 0], keys[:, 1] ^ np.uint64(si.SALTS[si.S_POWER]),
+                             np.zeros(len(specs), dtype=np.uint64))
+    cols: list[Any] = []
+    for tr in (imu.gyro, imu.accel, imu.mag):
+        m = tr.model
+        M, b0 = si.power_up(base, si.J_POWER[tr.sid], m.scale_error, m.cross_axis,
+                            m.bias_turn_on)
+        cols.extend((*M, *b0))
+    cols.extend(si.rotor_phases(base))
+    lf[idx, K.F_IMU:K.F_IMU + len(cols)] = np.column_stack(cols)
+    li[idx, K.I_EST] = 1
+    li[idx, K.I_EPER] = [EstimatorSide.period_of(imu.gyro.period_us, sp.ts_us,
+                                                 sp.plant_step_us) for sp in specs]
+    li[idx, K.I_STAND] = [sp.stand_us for sp in specs]
+    li[idx, K.I_IK0], li[idx, K.I_IK1] = keys[:, 0].astype(np.int64), keys[:, 1].astype(np.int64)
 
 
 def _estimator_constants(cfg: PlantConfig) -> tuple[Any, ...]:

@@ -207,3 +207,21 @@ def test_a_stand_that_never_aligns_is_refused() -> None:
     with pytest.raises(cb.RunError, match="did not align"):
         cb._check_stands([replace(_case(1).spec(VEH))],
                          np.array([[0, el.STAND_FAILED, 0]], dtype=np.int64))
+
+
+def test_a_batch_draws_each_lane_s_imu_power_up_as_its_imu_does() -> None:
+    """The batch set-up draws every estimator lane's power-up state at once, in numpy
+    (batch._estimator_lanes): each lane's row is its own Imu's (sitl.estimation.make_imu, the
+    reference runner's), to the bit, and its stream key and stand are the spec's."""
+    from sitl import estimation
+
+    specs = [_case(j, stand_us=100_000 * (j % 3)).spec(VEH) for j in range(7)]
+    inp = cb._inputs(specs)
+    lf, li = inp["args"][0], inp["args"][1]
+    for i, sp in enumerate(specs):
+        imu = estimation.make_imu(CFG, sp.seed)
+        st = el.imu_state(imu)
+        flat = [*st[0], *st[1], *st[2], *st[3], *st[4], *st[5], *st[6]]
+        assert lf[i, kc.F_IMU:kc.F_IMU + len(flat)].tolist() == flat
+        assert (li[i, kc.I_IK0], li[i, kc.I_IK1]) == imu.key
+        assert li[i, kc.I_STAND] == sp.stand_us and li[i, kc.I_EST] == 1
