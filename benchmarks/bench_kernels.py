@@ -85,7 +85,9 @@ def compile_times() -> dict[str, float]:
             "t2 = time.perf_counter(); cb.fly_one(s[0]); t3 = time.perf_counter(); "
             "cb.run_batch(s); t4 = time.perf_counter(); "
             "r = cb.row_of_result(b.run(s[0])); t5 = time.perf_counter(); "
-            "print(t1 - t0, t3 - t2, t4 - t3, t5 - t4)")
+            "from dataclasses import replace; "
+            "cb.run_batch([replace(x, nav='estimator') for x in s]); t6 = time.perf_counter(); "
+            "print(t1 - t0, t3 - t2, t4 - t3, t5 - t4, t6 - t5)")
     out: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as d:
         for label, env in (("cold", ENV | {"NUMBA_CACHE_DIR": d}),
@@ -94,10 +96,10 @@ def compile_times() -> dict[str, float]:
             r = subprocess.run([PY, "-c", code], env=env, capture_output=True, text=True,
                                check=True, cwd=ROOT)
             wall = time.perf_counter() - t0
-            imp, one, lanes, hist = (float(x) for x in r.stdout.split())
+            imp, one, lanes, hist, est = (float(x) for x in r.stdout.split())
             out.update({f"{label}_import_s": imp, f"{label}_single_s": one,
                         f"{label}_lanes_s": lanes, f"{label}_history_s": hist,
-                        f"{label}_process_s": wall})
+                        f"{label}_estimator_lanes_s": est, f"{label}_process_s": wall})
     return out
 
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -251,24 +250,27 @@ def _rows(stats: TraceStats, out_f: np.ndarray, out_i: np.ndarray,
     # The estimation-error columns (sitl.campaign.stats, nav 'estimator' runs only).
     none = dict.fromkeys(campaign_stats.ESTIMATION_COLUMNS)
     rows = stats.rows(out_i[:, 0].copy(), stopped)
+    est: dict[int, dict[str, Any]] = {}
+    if est_lanes is not None and est_out is not None:
+        est = _estimation_columns(est_out, out_i[:, 2], np.flatnonzero(est_lanes))
     for i, row in enumerate(rows):
-        est = est_lanes is not None and est_out is not None and bool(est_lanes[i])
-        row.update(_estimation_columns(est_out[i, :out_i[i, 2]]) if est else none)
+        row.update(est.get(i, none))
     return rows
 
 
-def _estimation_columns(err: np.ndarray) -> dict[str, Any]:
-    """sitl.campaign.stats.estimation_columns of a lane's estimation errors (rows:
-    attitude error deg, rate error deg/s), by that very function."""
-    arrays = {"est_att_err_deg": err[:, 0].copy(), "est_rate_err_dps": err[:, 1].copy()}
-    return campaign_stats.estimation_columns(_Arrays(arrays))  # type: ignore[arg-type]
-
-
-@dataclass(frozen=True)
-class _Arrays:
-    """What estimation_columns reads of a RunResult: its arrays."""
-
-    arrays: dict[str, np.ndarray]
+def _estimation_columns(est_out: np.ndarray, n_est: np.ndarray, lanes: np.ndarray
+                        ) -> dict[int, dict[str, Any]]:
+    """sitl.campaign.stats.estimation_columns of each lane's estimation errors (est_out's
+    first n_est rows: attitude error deg, rate error deg/s), the lanes with the same number
+    of rows taken together (stats.error_stats_rows: the same numbers as one at a time)."""
+    out: dict[int, dict[str, Any]] = {}
+    for n in np.unique(n_est[lanes]).tolist():
+        group = lanes[n_est[lanes] == n]
+        att = campaign_stats.error_stats_rows(est_out[group, :n, 0])
+        rate = campaign_stats.error_stats_rows(est_out[group, :n, 1])
+        for j, i in enumerate(group.tolist()):
+            out[i] = campaign_stats.estimation_columns_of(att[j], rate[j], n)
+    return out
 
 
 def _check_stands(specs: Sequence[RunSpec], out_i: np.ndarray) -> None:

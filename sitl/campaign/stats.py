@@ -173,13 +173,28 @@ def stats_of_result(res: RunResult) -> dict[str, Any]:
 
 def error_stats(x: np.ndarray) -> dict[str, float | None]:
     """p50, p95, p99 (numpy.percentile, linear) and max of error samples (None if none)."""
-    x = np.asarray(x, dtype=float)
-    if len(x) == 0:
-        return dict.fromkeys(EST_STATS)
-    out: dict[str, float | None] = {
-        f"p{p}": float(v) for p, v in zip(EST_PERCENTILES, np.percentile(x, EST_PERCENTILES),
-                                          strict=True)}
-    out["max"] = float(np.max(x))
+    return error_stats_rows(np.asarray(x, dtype=float)[None, :])[0]
+
+
+def error_stats_rows(X: np.ndarray) -> list[dict[str, float | None]]:
+    """``error_stats`` of each row of X (runs, samples) in one numpy.percentile call along the
+    rows (the same arithmetic per row: its numbers are each row's own, tested)."""
+    X = np.asarray(X, dtype=float)
+    if X.shape[1] == 0:
+        return [dict.fromkeys(EST_STATS) for _ in range(X.shape[0])]
+    P = np.percentile(X, EST_PERCENTILES, axis=1).T.tolist()
+    M = np.max(X, axis=1).tolist()
+    return [{**{f"p{p}": v for p, v in zip(EST_PERCENTILES, P[i], strict=True)}, "max": M[i]}
+            for i in range(X.shape[0])]
+
+
+def estimation_columns_of(att: dict[str, float | None], rate: dict[str, float | None],
+                          n: int) -> dict[str, Any]:
+    """The estimation-error columns from the ``error_stats`` of n attitude errors (deg) and
+    n rate errors (deg/s)."""
+    out: dict[str, Any] = {"est_samples": int(n)}
+    out.update({f"est_att_{k}_deg": _f(v) if v is not None else None for k, v in att.items()})
+    out.update({f"est_rate_{k}_dps": _f(v) if v is not None else None for k, v in rate.items()})
     return out
 
 
@@ -189,8 +204,5 @@ def estimation_columns(res: RunResult) -> dict[str, Any]:
     a = res.arrays
     if "est_att_err_deg" not in a:
         return dict.fromkeys(ESTIMATION_COLUMNS)
-    att, rate = error_stats(a["est_att_err_deg"]), error_stats(a["est_rate_err_dps"])
-    out: dict[str, Any] = {"est_samples": int(len(a["est_att_err_deg"]))}
-    out.update({f"est_att_{k}_deg": _f(v) if v is not None else None for k, v in att.items()})
-    out.update({f"est_rate_{k}_dps": _f(v) if v is not None else None for k, v in rate.items()})
-    return out
+    return estimation_columns_of(error_stats(a["est_att_err_deg"]),
+                                 error_stats(a["est_rate_err_dps"]), len(a["est_att_err_deg"]))

@@ -202,6 +202,21 @@ def _statistics(k, nb, C, I, Q, W, ST, SC, NEED, K):  # pragma: no cover - compi
 
 
 @numba.njit(inline="always")
+def lost_code(Q, W, l, spin2):  # pragma: no cover - compiled
+    """sitl.loop.state_lost for lane l's attitude Q and rate W: NAN (not finite), DIVERGED
+    (|Omega|^2 above spin2) or RUNNING."""
+    R = quat.quat_to_mat(_get4(Q, 0, l))
+    w0, w1, w2 = _get3(W, 0, l)
+    sR = 0.0 + R[0] + R[1] + R[2] + R[3] + R[4] + R[5] + R[6] + R[7] + R[8]
+    lost = kc.RUNNING
+    if not (np.isfinite(sR) and np.isfinite(w0 + w1 + w2)):
+        lost = kc.NAN
+    elif w0 * w0 + w1 * w1 + w2 * w2 > spin2:
+        lost = kc.DIVERGED
+    return lost
+
+
+@numba.njit(inline="always")
 def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, RB, spin2, J, Ji, robust, thrust, fmax,
             k_rp, k_yaw):  # pragma: no cover - compiled
     """Stage 2 at sample k (t us): the controller updates of the lanes due at t
@@ -209,14 +224,7 @@ def _update(k, t, nb, C, I, Q, W, FC, K, DUE, NV, RB, spin2, J, Ji, robust, thru
     nd = 0
     for l in range(nb):  # vector: the state checks and the draws
         due = K[K_OUT, l] == kc.RUNNING and t >= K[K_NEXT, l]
-        R = quat.quat_to_mat(_get4(Q, 0, l))
-        w0, w1, w2 = _get3(W, 0, l)
-        sR = 0.0 + R[0] + R[1] + R[2] + R[3] + R[4] + R[5] + R[6] + R[7] + R[8]
-        lost = kc.RUNNING
-        if not (np.isfinite(sR) and np.isfinite(w0 + w1 + w2)):
-            lost = kc.NAN
-        elif w0 * w0 + w1 * w1 + w2 * w2 > spin2:
-            lost = kc.DIVERGED
+        lost = lost_code(Q, W, l, spin2)
         b = streams.base_word(I[I_K0, l], I[I_K1, l], K[K_NMEAS, l])
         px, py, pz, ok1 = streams.in_ball3(b, 0, C[C_KAPPA, l])
         cx, cy, cz, ok2 = streams.in_ball3(b, streams.J_SECOND, C[C_CHI, l])

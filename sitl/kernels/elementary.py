@@ -53,26 +53,21 @@ _LN_STEPS = tuple((2.0 ** -s, float(s)) for s in (32, 16, 8, 4, 2, 1))
 def ln_unit(u: float) -> float:
     """The natural logarithm of u in [2^-63, 1] (a unit draw, sitl.kernels.streams.unit)."""
     # _LN_STEPS written out (a loop over the tuple is not unrolled for the vectoriser)
-    c = u < 2.3283064365386963e-10
-    u = u * (4294967296.0 if c else 1.0)
-    e = 32.0 if c else 0.0
-    c = u < 1.52587890625e-05
-    u = u * (65536.0 if c else 1.0)
-    e = e + (16.0 if c else 0.0)
-    c = u < 0.00390625
-    u = u * (256.0 if c else 1.0)
-    e = e + (8.0 if c else 0.0)
-    c = u < 0.0625
-    u = u * (16.0 if c else 1.0)
-    e = e + (4.0 if c else 0.0)
-    c = u < 0.25
-    u = u * (4.0 if c else 1.0)
-    e = e + (2.0 if c else 0.0)
-    c = u < 0.5
-    u = u * (2.0 if c else 1.0)
-    e = e + (1.0 if c else 0.0)
-    c = u < _SQRT_HALF
-    return _ln_reduced(u * (2.0 if c else 1.0), e + (1.0 if c else 0.0))
+    u, e = _scale_below(u, 0.0, 2.3283064365386963e-10, 4294967296.0, 32.0)
+    u, e = _scale_below(u, e, 1.52587890625e-05, 65536.0, 16.0)
+    u, e = _scale_below(u, e, 0.00390625, 256.0, 8.0)
+    u, e = _scale_below(u, e, 0.0625, 16.0, 4.0)
+    u, e = _scale_below(u, e, 0.25, 4.0, 2.0)
+    u, e = _scale_below(u, e, 0.5, 2.0, 1.0)
+    u, e = _scale_below(u, e, _SQRT_HALF, 2.0, 1.0)
+    return _ln_reduced(u, e)
+
+
+def _scale_below(u: float, e: float, below: float, up: float, s: float) -> tuple[float, float]:
+    """One step of ln_unit's range reduction: (u up, e + s) when u < below, else (u, e + 0)
+    (up a power of two: exact)."""
+    c = u < below
+    return u * (up if c else 1.0), e + (s if c else 0.0)
 
 
 def ln_unit_array(u: np.ndarray) -> np.ndarray:
@@ -143,4 +138,4 @@ def _sincos_quarters(u, q1, q2, q3, q4):  # floats or arrays
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (ln_unit, _ln_reduced, sincos_turns, _sincos_quarters)
+KERNELS = (ln_unit, _scale_below, _ln_reduced, sincos_turns, _sincos_quarters)

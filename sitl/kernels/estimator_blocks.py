@@ -170,14 +170,7 @@ def _due(k, t, nb, Q, W, E, K, spin2):  # pragma: no cover - compiled
     nd = 0
     for l in range(nb):  # vector
         due = K[kb.K_OUT, l] == kc.RUNNING and t >= K[kb.K_NEXT, l]
-        R = quat.quat_to_mat(kb._get4(Q, 0, l))
-        w0, w1, w2 = kb._get3(W, 0, l)
-        sR = 0.0 + R[0] + R[1] + R[2] + R[3] + R[4] + R[5] + R[6] + R[7] + R[8]
-        lost = kc.RUNNING
-        if not (np.isfinite(sR) and np.isfinite(w0 + w1 + w2)):
-            lost = kc.NAN
-        elif w0 * w0 + w1 * w1 + w2 * w2 > spin2:
-            lost = kc.DIVERGED
+        lost = kb.lost_code(Q, W, l, spin2)
         E[E_T, l] = E[E_TREL, l] + t
         E[E_FLAG, l] = (F_DUE + F_LOST * lost) if due else 0
         nd += 1 if due else 0
