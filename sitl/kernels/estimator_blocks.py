@@ -306,7 +306,11 @@ def _fast_end(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
             E[E_FAST, l] = 0
 
 
-@numba.njit(inline="always")
+# Not inlined (its own function, called from the stand and the flight): one copy of the
+# estimator's code instead of two; compiles in 36 s instead of 48 s and measured faster
+# (254 vs 305 ns per vehicle-step, interleaved A/B). _sense stays inlined: as a function of
+# its own it measured 20 % slower (its rows no longer provably disjoint, see blocks).
+@numba.njit(error_model="numpy")
 def _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF):  # pragma: no cover - compiled
     """The rest of estimator_lane.sense for the lanes due and not lost: the estimator's
     common path across lanes (``_fast_begin``, ``_fast_sincos``, ``_fast_end``), then
