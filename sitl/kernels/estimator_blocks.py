@@ -6,22 +6,28 @@ sitl.kernels.blocks' navigation lanes do, with the same stages for the statistic
 (blocks._law), the disturbance and the RK4 step. What differs is the sensing, every IMU
 period (lane_i[:, I_EPER]):
 
-1. (vector) the state checks (NAN, DIVERGED), then sitl.imu's realistic IMU on the true
-   state: the rotor vibration (``vibration``), each sensor's due time (``due``), its normal
-   numbers (``read_normals``) and its read (``triad_read``) for the gyro, the accelerometer
-   and the magnetometer, all computed for every lane and stored (masked) where the lane is
-   due and the sensor sampled; sitl.kernels.elementary's logarithm, sine and cosine make
-   these loops free of libm calls;
-2. (scalar) lost lanes end; the estimator's update (fcu.math.estimator.update_state, with
-   its policy branches and libm calls) on the gyro sample with the accelerometer and
-   magnetometer when they were sampled; the estimation-error row (estimator_lane.errors,
-   with its atan2) into est_out; at each Ts the estimate (attitude, rate) as the law's input.
+1. (vector, ``_due`` and ``_sense``) the state checks (NAN, DIVERGED), then sitl.imu's
+   realistic IMU on the true state: the rotor vibration (``vibration``), each sensor's due
+   time (``due``), the gyro's and the accelerometer's normal numbers (``read_normals``) and
+   reads (``triad_read``), computed for every lane and stored (masked) where the lane is due
+   and the sensor sampled; sitl.kernels.elementary's logarithm, sine and cosine keep these
+   loops free of libm calls;
+2. (``_update_estimates``) the magnetometer's read where it is due (scalar: at its lower
+   rate), then the estimator's update. On update_state's common path (aligned, time forward,
+   every sample in range, no clip, no frozen gyro, no gap, no magnetometer sample: about
+   90 % of the updates) across lanes: fcu.math.estimator's ``correction`` and
+   ``integrate_rate`` (vector), the half angle's sine and cosine (scalar, libm's, as the fcu
+   computes them), ``integrate_rotate`` and ``accel_policy`` (vector), stored as
+   update_state stores them; every other update takes update_state whole (scalar);
+3. (``_record``) the estimation-error rows (estimator_lane.error_parts vectorised, its atan2
+   in a scalar pass) into est_out, and at each Ts the estimate (attitude, rate) as the law's
+   input.
 
-The stand (estimator_lane.stand: the IMU and the estimator on the held initial attitude until
-the estimator aligns) runs per lane when the block is loaded (compiled._start), so a lane
-starts its flight from the very state compiled._fly starts it from. A lane's IMU state lives
-in the block's rows (the triads' M, b_0 and walked biases, the rotor phases, the read counts
-and due times); its estimator state, a tuple with branches of its own, in a list.
+The stand (estimator_lane.stand_aligned: the IMU and the estimator on the held initial
+attitude until the estimator aligns) is flown in the block too (``_stand``), each lane at its
+own IMU period until its own release time (or its limit: STAND_FAILED). A lane's IMU state
+and its estimator's state (update_state's tuple, ``_est_get`` / ``_est_put``) live in the
+block's rows.
 
 Same bits as compiled._fly's estimator lanes (tests/unit/test_kernel_blocks.py): each stage
 computes the same functions on the same numbers in the same order.
