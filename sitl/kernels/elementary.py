@@ -46,20 +46,22 @@ _S0, _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = _S
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8 = _C
 
 
-#: ln_unit's range reduction: below 2^-s, scale by 2^s (exact), s = 32, 16, 8, 4, 2, 1.
-_LN_STEPS = tuple((2.0 ** -s, float(s)) for s in (32, 16, 8, 4, 2, 1))
+#: ln_unit's range reduction, step by step: below 2^-s, scale by 2^s (exact) and count s,
+#: s = 32, 16, 8, 4, 2, 1; then below sqrt(1/2), double (into [sqrt(1/2), sqrt(2))).
+_LN_STEPS = (*((2.0 ** -s, 2.0 ** s, float(s)) for s in (32, 16, 8, 4, 2, 1)),
+             (_SQRT_HALF, 2.0, 1.0))
 
 
 def ln_unit(u: float) -> float:
     """The natural logarithm of u in [2^-63, 1] (a unit draw, sitl.kernels.streams.unit)."""
     # _LN_STEPS written out (a loop over the tuple is not unrolled for the vectoriser)
-    u, e = _scale_below(u, 0.0, 2.3283064365386963e-10, 4294967296.0, 32.0)
-    u, e = _scale_below(u, e, 1.52587890625e-05, 65536.0, 16.0)
-    u, e = _scale_below(u, e, 0.00390625, 256.0, 8.0)
-    u, e = _scale_below(u, e, 0.0625, 16.0, 4.0)
-    u, e = _scale_below(u, e, 0.25, 4.0, 2.0)
-    u, e = _scale_below(u, e, 0.5, 2.0, 1.0)
-    u, e = _scale_below(u, e, _SQRT_HALF, 2.0, 1.0)
+    u, e = _scale_below(u, 0.0, *_LN_STEPS[0])
+    u, e = _scale_below(u, e, *_LN_STEPS[1])
+    u, e = _scale_below(u, e, *_LN_STEPS[2])
+    u, e = _scale_below(u, e, *_LN_STEPS[3])
+    u, e = _scale_below(u, e, *_LN_STEPS[4])
+    u, e = _scale_below(u, e, *_LN_STEPS[5])
+    u, e = _scale_below(u, e, *_LN_STEPS[6])
     return _ln_reduced(u, e)
 
 
@@ -73,12 +75,11 @@ def _scale_below(u: float, e: float, below: float, up: float, s: float) -> tuple
 def ln_unit_array(u: np.ndarray) -> np.ndarray:
     """ln_unit element by element (the same doubles)."""
     e = 0.0
-    for below, s in _LN_STEPS:
+    for below, up, s in _LN_STEPS:
         c = u < below
-        u = u * np.where(c, 2.0 ** s, 1.0)
+        u = u * np.where(c, up, 1.0)
         e = e + np.where(c, s, 0.0)
-    c = u < _SQRT_HALF
-    return _ln_reduced(u * np.where(c, 2.0, 1.0), e + np.where(c, 1.0, 0.0))
+    return _ln_reduced(u, e)
 
 
 def _ln_reduced(m, e):  # floats or arrays

@@ -50,9 +50,6 @@ from sitl.kernels import estimator_lane, streams
 
 BLOCK = kb.BLOCK
 block_size = kb.block_size
-#: fly_est_blocks takes sitl.campaign.batch's kernel arguments (N_ARGS + the estimator
-#: constants EK, EM, IMF, PER) as one tuple.
-N_ARGS = kb.N_ARGS + 4
 
 #: Rows of the IMU's float state U: per triad (gyro, accel, mag) M (9) and b (3) at 12 * triad,
 #: the rotor phases (turns), the samples of this period (gyro, accel, mag: 3 each).
@@ -169,8 +166,8 @@ def _read(U, o, l, x0, x1, x2, v0, v1, v2, base, IMF, c):  # pragma: no cover - 
 
 
 @numba.njit(inline="always")
-def _due(k, t, nb, Q, W, E, K, spin2):  # pragma: no cover - compiled
-    """The flight's sensing at sample k (t us): which lanes are due (every IMU period), their
+def _due(t, nb, Q, W, E, K, spin2):  # pragma: no cover - compiled
+    """The flight's sensing at plant time t (us): which lanes are due (every IMU period), their
     state checks (NAN, DIVERGED) and sensor time (the release time + t) into E; the number
     due."""
     nd = 0
@@ -429,7 +426,8 @@ def _record(nb, I, Q, W, E, EF, DUE, RB, ERR, est_out):  # pragma: no cover - co
 @numba.njit(cache=True, error_model="numpy")
 def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - compiled
     """The estimator lanes ``lanes`` (at most BLOCK) flown together sample by sample;
-    ``args``: sitl.campaign.batch's kernel arguments (N_ARGS of them) as one tuple; outputs
+    ``args``: all of sitl.campaign.batch's kernel arguments (blocks.N_ARGS, then the
+    estimator constants EK, EM, IMF, PER) as one tuple; outputs
     as compiled.fly_serial writes them."""
     (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps,
      period_us, w0, EK, EM, IMF, PER) = args
@@ -453,7 +451,7 @@ def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - com
         if nrun == 0 or k == n_steps:
             break
         t = k * h_us
-        if _due(k, t, nb, Q, W, E, K, spin2):
+        if _due(t, nb, Q, W, E, K, spin2):
             _sense(nb, Q, W, F, U, E, IMF, PER)
             _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF)
             _record(nb, I, Q, W, E, EF, DUE, RB, ERR, est_out)

@@ -25,6 +25,7 @@ TURNS = [RNG.random() for _ in range(20_000)] + [k / 8.0 for k in range(8)] + [
 def test_ln_unit_is_within_two_ulp_of_libm() -> None:
     worst = max(abs(el.ln_unit(u) - math.log(u)) / math.ulp(math.log(u)) if u != 1.0
                 else abs(el.ln_unit(u)) for u in UNITS)
+    # the accuracy elementary's docstring states (libm's log is itself within 1 ulp)
     assert worst <= 2.0
     assert el.ln_unit(1.0) == 0.0 and el.ln_unit(0.5) == -math.log(2.0)
 
@@ -35,6 +36,7 @@ def test_sincos_turns_is_within_1e_15_of_libm() -> None:
         s, c = el.sincos_turns(u)
         a = 2.0 * math.pi * u
         assert abs(s - math.sin(a)) <= 1e-15 and abs(c - math.cos(a)) <= 1e-15
+        # two squares and a sum, each rounded, on values within ~1 ulp: about 2 ulp of 1.0
         assert abs(s * s + c * c - 1.0) <= 4e-16
     assert el.sincos_turns(0.0) == (0.0, 1.0)
     assert el.sincos_turns(0.25)[0] == 1.0 and el.sincos_turns(0.5)[1] == -1.0

@@ -207,7 +207,9 @@ def test_estimator_blocks_fly_every_lane_as_the_lane_loop_does(block: int) -> No
     assert out[1] == el.STAND_FAILED and ref[1][1, 0] == 0
     assert out[3] == kc.DIVERGED and out[5] == kc.NAN and out[8] in (kc.NAN, kc.DIVERGED)
     assert (out[[0, 2, 4, 6, 7, 9]] == kc.RUNNING).all()
-    assert (ref[1][[0, 2, 4, 6, 7, 9], 2] > 250).all()  # estimation rows were written
+    # estimation rows were written: one per 1 kHz gyro sample of the 0.3 s flight, 299-300
+    # (one fewer when the release falls between two of the gyro's samples)
+    assert (ref[1][[0, 2, 4, 6, 7, 9], 2] > 250).all()
 
 
 def test_an_estimator_lane_is_the_same_in_any_company_and_on_both_cores() -> None:
