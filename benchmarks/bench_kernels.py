@@ -287,19 +287,30 @@ elif est:  # a revision with the simple-IMU lanes (batch.LaneImu)
 kw = {} if imu is None else {"imu": imu}
 cb.run_batch(specs[:2], threads=1, **kw)
 inp = cb._inputs(specs, **kw)
+
+
+def extra(fn):  # the estimation outputs fn takes: statistics (est_stats) or rows (est_out)
+    ps = inspect.signature(fn.py_func).parameters
+    if "est_stats" in ps:
+        return (np.full((n, kc.NEST), np.nan),)
+    if "est_out" in ps:
+        return (inp["est_out"] if "est_out" in inp else cb.est_rows(inp),)
+    return ()
+
+
 best = 1e9
 for _ in range(5):
     out_f = np.zeros((n, kc.NO))
     out_i = np.zeros((n, 3 if new else 2), dtype=np.int64)
-    extra = (inp["est_out"],) if new else ()
     t0 = time.thread_time()
     if kb is not None:
         kb.fly_blocks_serial(pre[0], kb.block_size(n, 1), inp["args"][:kb.N_ARGS], out_f, out_i)
     elif keb is not None:
         keb.fly_est_blocks_serial(pre[0], keb.block_size(n, 1), inp["args"], out_f, out_i,
-                                  *extra)
+                                  *extra(keb.fly_est_blocks_serial))
     else:
-        kc.fly_serial(*pre, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, *extra)
+        kc.fly_serial(*pre, *inp["args"], out_f, out_i, np.zeros((1, 7)), False,
+                      *extra(kc.fly_serial))
     best = min(best, time.thread_time() - t0)
 print(best / (n * 5000) * 1e9)
 """

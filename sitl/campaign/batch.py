@@ -191,10 +191,16 @@ def _inputs(specs: Sequence[RunSpec]) -> dict[str, Any]:
     args = (lf, li, dtab, P, tuple(J), tuple(Ji), s0.law == "robust", float(HoverThrust(cfg).T),
             mixer.fmax, mixer._k_rp, mixer._k_yaw, hf, s0.spin_limit ** 2, h_us, n_steps,
             period, stats.w0, *_estimator_constants(cfg))
-    # est_out: every estimator update after the release (at most one per plant step)
-    n_est = n_steps + 1 if li[:, K.I_EST].any() else 1
-    return {"args": args, "stats": stats, "n": N, "n_steps": n_steps,
-            "est_out": np.zeros((N, n_est, 2))}
+    return {"args": args, "stats": stats, "n": N, "n_steps": n_steps}
+
+
+def est_rows(inp: dict[str, Any]) -> np.ndarray:
+    """The lane loop's (compiled.fly_serial's) estimation-error rows for ``_inputs``' lanes:
+    (lanes, 2, rows), every estimator update after the release (at most one per plant step;
+    one row when no lane flies the estimator)."""
+    K = kernels()
+    li = inp["args"][1]
+    return np.zeros((inp["n"], 2, inp["n_steps"] + 1 if li[:, K.I_EST].any() else 1))
 
 
 def _estimator_lanes(lf: np.ndarray, li: np.ndarray, idx: np.ndarray, specs: list[RunSpec],
@@ -235,10 +241,11 @@ def _estimator_constants(cfg: PlantConfig) -> tuple[Any, ...]:
 
 
 def _rows(stats: TraceStats, out_f: np.ndarray, out_i: np.ndarray,
-          est_out: np.ndarray | None = None, est_lanes: np.ndarray | None = None
+          est_stats: np.ndarray | None = None, est_lanes: np.ndarray | None = None
           ) -> list[dict[str, Any]]:
     """TraceStats rows from the kernels' accumulators (sitl.kernels.trace.START's order);
-    for the est_lanes (bool per lane) the estimation-error columns of est_out's rows."""
+    for the est_lanes (bool per lane) the estimation-error columns of their est_stats rows
+    (sitl.kernels.compiled.NEST columns)."""
     stats.first_eR, stats.last_eR, stats.last_eW = out_f[:, 0], out_f[:, 1], out_f[:, 2]
     stats.max_eR, stats.max_eW = out_f[:, 3], out_f[:, 4]
     stats.inside = out_f[:, 5].astype(np.int64)
@@ -251,26 +258,25 @@ def _rows(stats: TraceStats, out_f: np.ndarray, out_i: np.ndarray,
     none = dict.fromkeys(campaign_stats.ESTIMATION_COLUMNS)
     rows = stats.rows(out_i[:, 0].copy(), stopped)
     est: dict[int, dict[str, Any]] = {}
-    if est_lanes is not None and est_out is not None:
-        est = _estimation_columns(est_out, out_i[:, 2], np.flatnonzero(est_lanes))
+    if est_lanes is not None and est_stats is not None:
+        est = _estimation_columns(est_stats, out_i[:, 2], np.flatnonzero(est_lanes))
     for i, row in enumerate(rows):
         row.update(est.get(i, none))
     return rows
 
 
-def _estimation_columns(est_out: np.ndarray, n_est: np.ndarray, lanes: np.ndarray
+def _estimation_columns(est_stats: np.ndarray, n_est: np.ndarray, lanes: np.ndarray
                         ) -> dict[int, dict[str, Any]]:
-    """sitl.campaign.stats.estimation_columns of each lane's estimation errors (est_out's
-    first n_est rows: attitude error deg, rate error deg/s), the lanes with the same number
-    of rows taken together (stats.error_stats_rows: the same numbers as one at a time)."""
-    out: dict[int, dict[str, Any]] = {}
-    for n in np.unique(n_est[lanes]).tolist():
-        group = lanes[n_est[lanes] == n]
-        att = campaign_stats.error_stats_rows(est_out[group, :n, 0])
-        rate = campaign_stats.error_stats_rows(est_out[group, :n, 1])
-        for j, i in enumerate(group.tolist()):
-            out[i] = campaign_stats.estimation_columns_of(att[j], rate[j], n)
-    return out
+    """sitl.campaign.stats.estimation_columns of each lane from the kernels' statistics of
+    its n_est estimation errors (est_stats: stats.EST_STATS of the attitude error, deg, then
+    of the rate error, deg/s; numpy.percentile's doubles, sitl.kernels.quantiles)."""
+    m = len(campaign_stats.EST_STATS)
+    S = est_stats[lanes].tolist()
+    return {i: campaign_stats.estimation_columns_of(dict(zip(campaign_stats.EST_STATS, r[:m],
+                                                             strict=True)),
+                                                    dict(zip(campaign_stats.EST_STATS, r[m:],
+                                                             strict=True)), n)
+            for i, r, n in zip(lanes.tolist(), S, n_est[lanes].tolist(), strict=True)}
 
 
 def _check_stands(specs: Sequence[RunSpec], out_i: np.ndarray) -> None:
@@ -296,7 +302,7 @@ def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0
     N = inp["n"]
     out_f = np.zeros((N, kc.NO))
     out_i = np.zeros((N, 3), dtype=np.int64)
-    est_out = inp["est_out"]
+    est_stats = np.full((N, kc.NEST), np.nan)
     args = inp["args"]
     est = args[1][:, kc.I_EST] != 0
     nav_lanes, est_lanes = np.flatnonzero(~est), np.flatnonzero(est)
@@ -312,9 +318,9 @@ def run_batch(specs: Sequence[RunSpec], chunk: int = CHUNK, threads: int = 0
         keb = estimator_blocks()
         block = keb.block_size(len(est_lanes), 1 if serial else kc.threads())
         fly = keb.fly_est_blocks_serial if serial else keb.fly_est_blocks
-        fly(est_lanes, block, args, out_f, out_i, est_out)
+        fly(est_lanes, block, args, out_f, out_i, est_stats)
     _check_stands(specs, out_i)
-    return _rows(inp["stats"], out_f, out_i, est_out, args[1][:, kc.I_EST])
+    return _rows(inp["stats"], out_f, out_i, est_stats, args[1][:, kc.I_EST])
 
 
 def fly_one(spec: RunSpec) -> tuple[dict[str, Any], np.ndarray]:
@@ -327,10 +333,12 @@ def fly_one(spec: RunSpec) -> tuple[dict[str, Any], np.ndarray]:
     out_f = np.zeros((1, kc.NO))
     out_i = np.zeros((1, 3), dtype=np.int64)
     hist = np.zeros((inp["n_steps"] + 1, 7))
-    est_out = inp["est_out"]
+    est_out = est_rows(inp)
     kc.fly_serial(np.zeros(1, dtype=np.int64), *inp["args"], out_f, out_i, hist, True, est_out)
     _check_stands([spec], out_i)
-    row = _rows(inp["stats"], out_f, out_i, est_out, inp["args"][1][:, kc.I_EST])[0]
+    est_stats = np.full((1, kc.NEST), np.nan)
+    kc.est_stats_of(est_out, out_i[:, 2].copy(), est_stats)
+    row = _rows(inp["stats"], out_f, out_i, est_stats, inp["args"][1][:, kc.I_EST])[0]
     return row, hist[:int(out_i[0, 0])]
 
 

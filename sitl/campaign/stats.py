@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from sitl.kernels import quantiles
 from sitl.metrics import LOST_ANGLE_DEG, SETTLE_BOX_DEG, Ellipse, Outcome
 from sitl.runner import RunResult
 
@@ -46,8 +47,9 @@ RESULT_COLUMNS: tuple[str, ...] = (
     "outcome", "converged", "final_eR_deg", "final_eW_dps", "max_eR_deg", "max_eW_dps",
     "inside_fraction", "window_max_eR_deg", "window_max_eW_dps", "window_level",
     "settle_time_s", "sim_s")
-#: Percentiles of the estimation error kept per run (with the max), as column suffixes.
-EST_PERCENTILES: tuple[int, ...] = (50, 95, 99)
+#: Percentiles of the estimation error kept per run (with the max), as column suffixes (the
+#: kernels take the same ones, sitl.kernels.quantiles).
+EST_PERCENTILES: tuple[int, ...] = quantiles.EST_PERCENTILES
 EST_STATS: tuple[str, ...] = (*(f"p{p}" for p in EST_PERCENTILES), "max")
 #: The estimation-error columns (appended after every other column of the table).
 ESTIMATION_COLUMNS: tuple[str, ...] = (

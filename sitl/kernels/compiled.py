@@ -59,10 +59,10 @@ from fcu.math import quat, so3, vec
 from sitl import imu as si
 from sitl import navigation
 from sitl import plant as sp
-from sitl.kernels import elementary, estimator_lane, streams, trace
+from sitl.kernels import elementary, estimator_lane, quantiles, streams, trace
 
 _SOURCES = (fk, quat, so3, vec, sp, streams, elementary, trace, fe, si, navigation,
-            estimator_lane)
+            estimator_lane, quantiles)
 
 
 def _cache_dir() -> str:
@@ -93,8 +93,8 @@ CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
 for _f in (*fk.KERNELS, *streams.KERNELS, *elementary.KERNELS, *trace.KERNELS, *fe.KERNELS,
-           *si.KERNELS, *estimator_lane.KERNELS, si.baro_read, navigation.isa_pressure_hpa,
-           navigation.isa_temperature_c, sp.rk4_step,
+           *quantiles.KERNELS, *si.KERNELS, *estimator_lane.KERNELS, si.baro_read,
+           navigation.isa_pressure_hpa, navigation.isa_temperature_c, sp.rk4_step,
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,
            so3.rodrigues, so3.rodrigues_coeffs, so3.rodrigues_of):
     register_jitable(_f)
@@ -118,8 +118,13 @@ NI = 10
 DIST_HELD, DIST_TABLE = 0, 1
 #: Outputs: out_f holds the trace accumulator (sitl.kernels.trace.START's order); out_i
 #: n_rec (samples recorded), the outcome code and (estimator lanes) the estimation-error rows
-#: written to est_out[i, :n] (attitude error deg, rate error deg/s).
+#: written to est_out[i, :, :n] (est_out[i, 0]: attitude error deg, est_out[i, 1]: rate
+#: error deg/s; the blocks keep them in the block and hand back their statistics, est_stats).
 NO = 11
+#: est_stats' columns per lane (``lane_error_stats``): numpy.percentile's EST_PERCENTILES
+#: (linear) and the max of the attitude errors (deg), then the same of the rate errors (deg/s).
+EST_PERCENTILES = quantiles.EST_PERCENTILES
+NEST = 2 * (len(EST_PERCENTILES) + 1)
 
 
 @numba.njit(inline="always")
@@ -235,8 +240,8 @@ def _sample(k, L, S, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, spin2, h
                                                      IMF, PER, EK, EM)
             if took:  # sitl.estimation.EstimationRecord
                 er, ew = estimator_lane.errors(q, est_st[0], w, est_st[2])
-                est_out[i, n_est, 0] = er
-                est_out[i, n_est, 1] = ew
+                est_out[i, 0, n_est] = er
+                est_out[i, 1, n_est] = ew
                 n_est += 1
             fresh = t >= next_z  # the law at each Ts, on the estimate
             if fresh:
@@ -287,6 +292,26 @@ def finish_lane(i, q, w, st, n_rec, outcome, n_est, spin2, out_f, out_i
     out_i[i, 0] = n_rec
     out_i[i, 1] = outcome
     out_i[i, 2] = n_est
+
+
+@numba.njit
+def lane_error_stats(att, rate, n, est_stats, i):  # pragma: no cover - compiled
+    """Lane i's est_stats row from its n estimation errors att[:n] (deg) and rate[:n] (deg/s),
+    contiguous rows (sitl.kernels.quantiles: numpy.percentile's doubles)."""
+    m = len(EST_PERCENTILES) + 1
+    a = quantiles.linear_percentiles(att[:n], EST_PERCENTILES)
+    r = quantiles.linear_percentiles(rate[:n], EST_PERCENTILES)
+    for j in range(m):
+        est_stats[i, j] = a[j]
+        est_stats[i, m + j] = r[j]
+
+
+@numba.njit(cache=True)
+def est_stats_of(est_out, n_est, est_stats):  # pragma: no cover - compiled
+    """est_stats of every lane from the lane loop's rows est_out (lanes, 2, rows) and their
+    counts n_est (lane_error_stats)."""
+    for i in range(est_out.shape[0]):
+        lane_error_stats(est_out[i, 0], est_out[i, 1], n_est[i], est_stats, i)
 
 
 @numba.njit(inline="always")

@@ -20,8 +20,12 @@ period (lane_i[:, I_EPER]):
    computes them), ``integrate_rotate`` and ``accel_policy`` (vector), stored as
    update_state stores them; every other update takes update_state whole (scalar);
 3. (``_record``) the estimation-error rows (estimator_lane.error_parts vectorised, its atan2
-   in a scalar pass) into est_out, and at each Ts the estimate (attitude, rate) as the law's
-   input.
+   in a scalar pass) into the block's rows, and at each Ts the estimate (attitude, rate) as
+   the law's input.
+
+When the block ends, each lane's rows become its estimation-error statistics (p50, p95, p99
+and max of each error, compiled.lane_error_stats: numpy.percentile's doubles, computed by
+sitl.kernels.quantiles) on the core that flew it; the rows are never handed back.
 
 The stand (estimator_lane.stand_aligned: the IMU and the estimator on the held initial
 attitude until the estimator aligns) is flown in the block too (``_stand``), each lane at its
@@ -402,10 +406,11 @@ def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF):  # pragma: 
 
 
 @numba.njit(inline="always")
-def _record(nb, I, Q, W, E, EF, DUE, RB, ERR, est_out):  # pragma: no cover - compiled
+def _record(nb, Q, W, E, EF, DUE, RB, ERR, EB):  # pragma: no cover - compiled
     """After the estimators' updates: the estimation-error rows of the lanes whose gyro was
     sampled (estimator_lane.errors: its arithmetic vectorised, its atan2 in a scalar pass)
-    and the law's input, the estimate, where the law is due (DUE 1)."""
+    into the block's rows EB (EB[0, l]: attitude error deg, EB[1, l]: rate error deg/s) and
+    the law's input, the estimate, where the law is due (DUE 1)."""
     for l in range(nb):  # vector
         ERR[0, l], ERR[1, l], ERR[2, l] = estimator_lane.error_parts(
             kb._get4(Q, 0, l), kb._get4(EF, EF_Q, l), kb._get3(W, 0, l),
@@ -417,18 +422,18 @@ def _record(nb, I, Q, W, E, EF, DUE, RB, ERR, est_out):  # pragma: no cover - co
     for l in range(nb):  # scalar: the rows, with atan2
         if E[E_FLAG, l] & (F_DUE + 3 * F_LOST + F_G) == F_DUE + F_G:
             n = E[E_NEST, l]
-            i = I[kb.I_LANE, l]
-            est_out[i, n, 0] = estimator_lane.angle_deg(ERR[0, l], ERR[1, l])
-            est_out[i, n, 1] = ERR[2, l]
+            EB[0, l, n] = estimator_lane.angle_deg(ERR[0, l], ERR[1, l])
+            EB[1, l, n] = ERR[2, l]
             E[E_NEST, l] = n + 1
 
 
 @numba.njit(cache=True, error_model="numpy")
-def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - compiled
+def fly_est_block(lanes, args, out_f, out_i, est_stats):  # pragma: no cover - compiled
     """The estimator lanes ``lanes`` (at most BLOCK) flown together sample by sample;
     ``args``: all of sitl.campaign.batch's kernel arguments (blocks.N_ARGS, then the
-    estimator constants EK, EM, IMF, PER) as one tuple; outputs
-    as compiled.fly_serial writes them."""
+    estimator constants EK, EM, IMF, PER) as one tuple; out_f, out_i as compiled.fly_serial
+    writes them, and each lane's estimation-error statistics (compiled.lane_error_stats) into
+    est_stats (lanes, compiled.NEST): the rows themselves stay in the block."""
     (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2, h_us, n_steps,
      period_us, w0, EK, EM, IMF, PER) = args
     if lanes.shape[0] > BLOCK:
@@ -440,6 +445,7 @@ def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - com
     EF, ERR, Z, X = (U[NU:NU + NEF], U[NU + NEF:NU + NEF + 3], U[NU + NEF + 3:NU + NEF + 7],
                      U[NU + NEF + 7:])
     EI = E[NE:]
+    EB = np.empty((2, BLOCK, n_steps + 1))  # estimation-error rows: one per plant step at most
     kb._load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K)
     _load_imu(lanes, lf, li, EK, U, E, EF, EI)
     _stand(nb, Q, Z, U, E, K, EF, EI, X, EK, EM, IMF, PER)
@@ -454,7 +460,7 @@ def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - com
         if _due(t, nb, Q, W, E, K, spin2):
             _sense(nb, Q, W, F, U, E, IMF, PER)
             _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF)
-            _record(nb, I, Q, W, E, EF, DUE, RB, ERR, est_out)
+            _record(nb, Q, W, E, EF, DUE, RB, ERR, EB)
             kb._law(k, nb, C, RB, FC, K, DUE, robust, J, Ji, thrust, fmax, k_rp, k_yaw)
         if tabled:
             kb._disturb(t, nb, I, DM, K, dtab, period_us)
@@ -463,10 +469,11 @@ def fly_est_block(lanes, args, out_f, out_i, est_out):  # pragma: no cover - com
         kc.finish_lane(I[kb.I_LANE, l], kb._get4(Q, 0, l), kb._get3(W, 0, l),
                        kb._get16(ST, l), K[kb.K_NREC, l], K[kb.K_OUT, l], E[E_NEST, l], spin2,
                        out_f, out_i)
+        kc.lane_error_stats(EB[0, l], EB[1, l], E[E_NEST, l], est_stats, I[kb.I_LANE, l])
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def fly_est_blocks(lanes, block, args, out_f, out_i, est_out):  # pragma: no cover - compiled
+def fly_est_blocks(lanes, block, args, out_f, out_i, est_stats):  # pragma: no cover - compiled
     """The estimator lanes ``lanes`` in blocks of ``block`` (at most BLOCK), spread over the
     cores (prange); ``args`` as fly_est_block's (unpacked and packed again: numba's parallel
     loop body takes no tuple that holds arrays)."""
@@ -477,14 +484,14 @@ def fly_est_blocks(lanes, block, args, out_f, out_i, est_out):  # pragma: no cov
     for m in prange((n + block - 1) // block):
         fly_est_block(lanes[m * block:min(n, (m + 1) * block)],
                       (lf, li, dtab, P, J, Ji, robust, thrust, fmax, k_rp, k_yaw, hf, spin2,
-                       h_us, n_steps, period_us, w0, EK, EM, IMF, PER), out_f, out_i, est_out)
+                       h_us, n_steps, period_us, w0, EK, EM, IMF, PER), out_f, out_i, est_stats)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def fly_est_blocks_serial(lanes, block, args, out_f, out_i, est_out
+def fly_est_blocks_serial(lanes, block, args, out_f, out_i, est_stats
                           ):  # pragma: no cover - compiled
     """fly_est_blocks on this thread, one block after the other."""
     block = max(1, min(block, BLOCK))
     n = lanes.shape[0]
     for m in range((n + block - 1) // block):
-        fly_est_block(lanes[m * block:min(n, (m + 1) * block)], args, out_f, out_i, est_out)
+        fly_est_block(lanes[m * block:min(n, (m + 1) * block)], args, out_f, out_i, est_stats)

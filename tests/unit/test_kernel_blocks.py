@@ -16,6 +16,7 @@ pytest.importorskip("numba")
 from fcu.vehicle import thesis_vehicle  # noqa: E402
 from sitl.campaign import batch as cb  # noqa: E402
 from sitl.campaign import cases as cc  # noqa: E402
+from sitl.campaign import stats as campaign_stats  # noqa: E402
 from sitl.campaign.schema import DesignChoice  # noqa: E402
 from sitl.kernels import blocks as kb  # noqa: E402
 from sitl.kernels import compiled as kc  # noqa: E402
@@ -42,7 +43,7 @@ def _specs(n: int, dur_us: int = 400_000) -> list:
 def _fly_lanes(inp: dict, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     N = inp["n"]
     out_f, out_i = np.zeros((N, kc.NO)), np.zeros((N, 3), dtype=np.int64)
-    kc.fly_serial(lanes, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, inp["est_out"])
+    kc.fly_serial(lanes, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, cb.est_rows(inp))
     return out_f, out_i
 
 
@@ -172,25 +173,42 @@ def _est_bad_inputs() -> dict:
     return inp
 
 
+def _numpy_stats(est_out: np.ndarray, n_est: np.ndarray) -> np.ndarray:
+    """est_stats (compiled.NEST columns) of the lane loop's rows by numpy.percentile and
+    numpy.max (sitl.campaign.stats.error_stats), None as NaN."""
+    out = np.full((est_out.shape[0], kc.NEST), np.nan)
+    for i, n in enumerate(n_est.tolist()):
+        for m in (0, 1):
+            st = campaign_stats.error_stats(est_out[i, m, :n])
+            out[i, 4 * m:4 * m + 4] = [np.nan if v is None else v for v in st.values()]
+    return out
+
+
 def _fly_est(inp: dict, lanes: np.ndarray, block: int | None = None, parallel: bool = False
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The lanes through the lane loop (block None) or sitl.kernels.estimator_blocks."""
+    """The lanes through the lane loop (block None: its estimation rows reduced by numpy) or
+    sitl.kernels.estimator_blocks (the rows reduced in the kernel): out_f, out_i, est_stats."""
     from sitl.kernels import estimator_blocks as keb
 
     N = inp["n"]
     out_f, out_i = np.zeros((N, kc.NO)), np.zeros((N, 3), dtype=np.int64)
-    est_out = np.zeros_like(inp["est_out"])
     if block is None:
+        est_out = cb.est_rows(inp)
         kc.fly_serial(lanes, *inp["args"], out_f, out_i, np.zeros((1, 7)), False, est_out)
+        est_stats = _numpy_stats(est_out, out_i[:, 2])
+        compiled = np.full_like(est_stats, np.nan)  # the single vehicle's (batch.fly_one) way
+        kc.est_stats_of(est_out, out_i[:, 2].copy(), compiled)
+        assert np.array_equal(compiled[lanes], est_stats[lanes], equal_nan=True)
     else:
+        est_stats = np.full((N, kc.NEST), np.nan)
         fly = keb.fly_est_blocks if parallel else keb.fly_est_blocks_serial
-        fly(lanes, block, inp["args"], out_f, out_i, est_out)
-    return out_f, out_i, est_out
+        fly(lanes, block, inp["args"], out_f, out_i, est_stats)
+    return out_f, out_i, est_stats
 
 
 def _same_est(a: tuple, b: tuple, lanes: np.ndarray) -> None:
     _same(a[:2], b[:2], lanes)
-    assert np.array_equal(a[2][lanes], b[2][lanes], equal_nan=True)  # the estimation rows
+    assert np.array_equal(a[2][lanes], b[2][lanes], equal_nan=True)  # the estimation stats
 
 
 @pytest.mark.parametrize("block", [1, 3, 4, 32, 64])  # 64: clamped to BLOCK
