@@ -6,6 +6,9 @@
 - ``sitl.kernels.elementary``: the logarithm, sine and cosine of sitl.imu's noise and vibration
   in plain IEEE arithmetic (the same doubles in CPython, numpy and numba; vectorisable).
 - ``sitl.kernels.trace``: the campaign statistics sample by sample (plain Python, compiled).
+- ``sitl.kernels.quantiles``: numpy.percentile's linear percentiles to the bit (an order
+  statistic by a histogram of bit patterns and a quickselect), for the estimator blocks'
+  estimation columns (plain functions on numpy arrays, compiled).
 - ``sitl.kernels.estimator_lane``: the reference runner's ``--nav estimator`` sensing (sitl.imu's
   IMU and fcu.math.estimator's update policy) as plain functions on tuples, for the kernels.
 - ``sitl.kernels.compiled``: imports numba, registers the shared scalar functions
