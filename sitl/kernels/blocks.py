@@ -5,9 +5,10 @@ its arithmetic is one long chain of dependent scalar operations. Here a block of
 ``BLOCK`` lanes advances one plant sample at a time, and each stage of the sample is a loop
 over the block's lanes whose body is the very scalar function of that stage (the same
 function objects compiled.py registers: nothing is written a second time). LLVM's loop
-vectoriser turns those loops into SIMD code, four lanes per AVX2 instruction: the same IEEE
-operations in the same order on each lane, hence the same bits as compiled._fly and the
-reference runner (tests/unit/test_kernels.py, test_kernel_blocks.py).
+vectoriser turns those loops into SIMD code, four lanes per AVX2 instruction or eight per
+AVX-512 one (compiled.WIDE_VECTORS): the same IEEE operations in the same order on each
+lane, hence the same bits as compiled._fly and the reference runner
+(tests/unit/test_kernels.py, test_kernel_blocks.py).
 
 A stage vectorises when its body has no call and no early return. The few operations that
 are calls (atan2, sine and cosine) or loops (the rejection sampler's rare fourth try) are
@@ -399,6 +400,6 @@ def fly_blocks_serial(lanes, block, args, out_f, out_i):  # pragma: no cover - c
 
 def block_size(n: int, threads: int) -> int:
     """Lanes per block for n lanes on ``threads`` threads: BLOCK, or fewer so every thread
-    gets a block (a multiple of 4, the AVX2 width)."""
+    gets a block (a multiple of 4, the AVX2 width; AVX-512 takes 8 lanes, then 4)."""
     per = -(-n // max(1, threads))
     return max(4, min(BLOCK, -(-per // 4) * 4))

@@ -85,10 +85,22 @@ INLINE_THRESHOLD = 20000
 llvm.set_option("", f"-inline-threshold={INLINE_THRESHOLD}")
 #: LLVM's limits on the run-time checks that a loop's arrays do not overlap (defaults 8 and
 #: 128): sitl.kernels.blocks' loops over lanes read and write a dozen arrays each, and
-#: vectorise only when these checks are allowed (four lanes per AVX2 instruction).
+#: vectorise only when these checks are allowed (four lanes per AVX2 instruction, eight per
+#: AVX-512 one: WIDE_VECTORS).
 MEMORY_CHECKS = 2000
 llvm.set_option("", f"-runtime-memory-check-threshold={MEMORY_CHECKS}")
 llvm.set_option("", f"-vectorize-memory-check-threshold={MEMORY_CHECKS}")
+#: 512-bit vectors where the CPU has AVX-512: LLVM's tuning for Intel's AVX-512 server parts
+#: prefers 256-bit vectors (``prefer-256-bit``), and lifting it let the loops over lanes take
+#: eight lanes per instruction instead of four: navigation lanes 55 against 63 ns per
+#: vehicle-step, estimator lanes 226-234 against 236-241 (benchmarks/README.md). The same IEEE
+#: operations in the same order (no fast-math), so the same bits (the tests hold the kernels
+#: to the interpreter). Set before the first compilation in the process; a NUMBA_CPU_FEATURES
+#: of the user's own wins.
+WIDE_VECTORS = (numba.config.CPU_FEATURES is None
+                and "+avx512f" in llvm.get_host_cpu_features().flatten().split(","))
+if WIDE_VECTORS:
+    numba.config.CPU_FEATURES = llvm.get_host_cpu_features().flatten() + ",-prefer-256-bit"
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR  # read when a cached function is declared (below)
 
