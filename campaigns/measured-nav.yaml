@@ -6,11 +6,12 @@
 # report writes the measured bounds per mode (measured-nav-nav-bounds.yaml), which
 # design-gains --nav-bounds designs with (docs/estimator.md, "Measured bounds and the design").
 #
-#   tools/campaign run campaigns/measured-nav.yaml --out runs/measured-nav
-#   tools/campaign report runs/measured-nav/measured-nav.csv
+#   tools/campaign run campaigns/measured-nav.yaml --out out/measured-nav
+#   tools/campaign report out/measured-nav/measured-nav.csv
 #
-# 3 modes x 3 manoeuvres x 5 seeds = 45 runs, on the reference runner (the compiled kernels
-# do not fly the estimator); about a minute on 2 cores.
+# 3 modes x 3 manoeuvres x 5 seeds = 45 runs: the hover cases on the compiled kernels, the
+# stick (6 DOF) and flip (a time-varying reference) cases on the reference runner, which
+# campaign run says; about 40 s on 2 cores with warm kernels.
 name: measured-nav
 description: estimation error of the fcu's estimator per flight mode and manoeuvre
 vehicle: thesis
