@@ -368,9 +368,8 @@ def test_malformed_bounds_file_as_a_process(tmp_path: Path) -> None:
 
 
 def test_error_stats_of_many_rows_at_once_are_each_row_s() -> None:
-    """stats.error_stats_rows (the batch's estimation columns, lanes with the same number of
-    rows together) gives each row's numpy.percentile and max to the bit, whatever the other
-    rows hold."""
+    """stats.error_stats_rows (error_stats' implementation, many rows in one call) gives each
+    row's numpy.percentile and max to the bit, whatever the other rows hold."""
     rng = np.random.default_rng(3)
     for n in (1, 2, 5, 999, 1000):
         X = rng.gamma(2.0, 1.0, size=(9, n)) * 10.0 ** rng.uniform(-3, 2, size=(9, 1))
