@@ -175,19 +175,14 @@ def stats_of_result(res: RunResult) -> dict[str, Any]:
 
 def error_stats(x: np.ndarray) -> dict[str, float | None]:
     """p50, p95, p99 (numpy.percentile, linear) and max of error samples (None if none)."""
-    return error_stats_rows(np.asarray(x, dtype=float)[None, :])[0]
-
-
-def error_stats_rows(X: np.ndarray) -> list[dict[str, float | None]]:
-    """``error_stats`` of each row of X (runs, samples) in one numpy.percentile call along the
-    rows (the same arithmetic per row: its numbers are each row's own, tested)."""
-    X = np.asarray(X, dtype=float)
-    if X.shape[1] == 0:
-        return [dict.fromkeys(EST_STATS) for _ in range(X.shape[0])]
-    P = np.percentile(X, EST_PERCENTILES, axis=1).T.tolist()
-    M = np.max(X, axis=1).tolist()
-    return [{**{f"p{p}": v for p, v in zip(EST_PERCENTILES, P[i], strict=True)}, "max": M[i]}
-            for i in range(X.shape[0])]
+    x = np.asarray(x, dtype=float)
+    if len(x) == 0:
+        return dict.fromkeys(EST_STATS)
+    out: dict[str, float | None] = {
+        f"p{p}": float(v) for p, v in zip(EST_PERCENTILES, np.percentile(x, EST_PERCENTILES),
+                                          strict=True)}
+    out["max"] = float(np.max(x))
+    return out
 
 
 def estimation_columns_of(att: dict[str, float | None], rate: dict[str, float | None],

@@ -177,10 +177,11 @@ def _numpy_stats(est_out: np.ndarray, n_est: np.ndarray) -> np.ndarray:
     """est_stats (compiled.NEST columns) of the lane loop's rows by numpy.percentile and
     numpy.max (sitl.campaign.stats.error_stats), None as NaN."""
     out = np.full((est_out.shape[0], kc.NEST), np.nan)
+    h = kc.NEST // 2  # the attitude error's columns, then the rate error's
     for i, n in enumerate(n_est.tolist()):
         for m in (0, 1):
             st = campaign_stats.error_stats(est_out[i, m, :n])
-            out[i, 4 * m:4 * m + 4] = [np.nan if v is None else v for v in st.values()]
+            out[i, h * m:h * m + h] = [np.nan if v is None else v for v in st.values()]
     return out
 
 

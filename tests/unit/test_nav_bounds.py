@@ -365,17 +365,3 @@ def test_malformed_bounds_file_as_a_process(tmp_path: Path) -> None:
                         "--nav-bounds", str(p)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1 and "campaign" in r.stderr
-
-
-def test_error_stats_of_many_rows_at_once_are_each_row_s() -> None:
-    """stats.error_stats_rows (error_stats' implementation, many rows in one call) gives each
-    row's numpy.percentile and max to the bit, whatever the other rows hold."""
-    rng = np.random.default_rng(3)
-    for n in (1, 2, 5, 999, 1000):
-        X = rng.gamma(2.0, 1.0, size=(9, n)) * 10.0 ** rng.uniform(-3, 2, size=(9, 1))
-        rows = stats.error_stats_rows(X)
-        for i in range(9):
-            p = np.percentile(X[i], stats.EST_PERCENTILES)
-            assert [rows[i][f"p{q}"] for q in stats.EST_PERCENTILES] == p.tolist()
-            assert rows[i]["max"] == float(np.max(X[i]))
-    assert stats.error_stats_rows(np.zeros((2, 0))) == [dict.fromkeys(stats.EST_STATS)] * 2
