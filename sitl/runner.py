@@ -237,8 +237,8 @@ class EstimatorSide(InProcessSide):
 
     def extra_arrays(self) -> dict[str, np.ndarray]:
         """The est_* histories (sitl.estimation.EstimationRecord.arrays), the attitude error
-        with libm's atan2 (sitl.kernels.estimator_lane.attitude_errors_deg: the compiled
-        kernels' bits)."""
+        with sitl.kernels.elementary's arctangent (sitl.kernels.estimator_lane.
+        attitude_errors_deg: the compiled kernels' bits)."""
         return estimation_arrays(*self._rec.columns())
 
     def info(self) -> dict[str, Any]:
@@ -253,8 +253,8 @@ class EstimatorSide(InProcessSide):
 def estimation_arrays(t_us: np.ndarray, qt: np.ndarray, qe: np.ndarray, wt: np.ndarray,
                       we: np.ndarray) -> dict[str, np.ndarray]:
     """EstimatorSide's est_* histories of its records (sitl.estimation.record_arrays), the
-    attitude error with libm's atan2 (sitl.kernels.estimator_lane.attitude_errors_deg: the
-    compiled kernels' bits)."""
+    attitude error with sitl.kernels.elementary's arctangent (sitl.kernels.estimator_lane.
+    attitude_errors_deg: the compiled kernels' bits)."""
     from sitl.kernels import estimator_lane  # plain Python (no numba)
 
     a = estimation.record_arrays(t_us, qt, qe, wt, we)

@@ -1,4 +1,5 @@
-"""The logarithm, sine and cosine that sitl.imu's noise and vibration need, in plain IEEE
+"""The logarithm, sine and cosine that sitl.imu's noise and vibration need, and the
+arctangent of the estimation errors' angle (sitl.kernels.estimator_lane), in plain IEEE
 arithmetic: the same bits in CPython, in numpy (element by element) and in numba, and
 vectorisable by LLVM (no libm call, no branch).
 
@@ -24,6 +25,13 @@ weights is exact: x * 1.0 + y * 0.0 == x for the finite x, y here (up to the sig
   [-pi/4, pi/4], then Taylor's series of sin x to x^17 and of cos x to x^16 (the next terms
   are below 1e-19), and the quarter turns put back by swapping and negating.
 
+- ``atan2_pos(y, x)``: atan2(y, x) for y, x >= 0 (an error quaternion's |vector part| and
+  |scalar part|). The ratio r = min / max in [0, 1]; above tan(pi/8) it is folded,
+  atan r = pi/4 + atan((r - 1) / (r + 1)), to |t| <= tan(pi/8); the half-angle identity
+  atan t = 2 atan(t / (1 + sqrt(1 + t^2))) takes it to |u| <= tan(pi/16) = 0.199, where
+  Taylor's series u (1 - u^2/3 + ... - u^22/23) is exact to the last bit (the next term is
+  below 1e-17 relative); pi/2 - a when y > x. NaN in either argument gives NaN.
+
 Accuracy against libm (tests/unit/test_elementary.py): within a few units in the last place.
 """
 
@@ -44,6 +52,12 @@ _C = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(9))
 _A0, _A1, _A2, _A3, _A4, _A5, _A6, _A7, _A8, _A9 = _A
 _S0, _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = _S
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8 = _C
+#: atan's series: (-1)^k / (2k + 1), k = 0 .. 11; tan(pi/8) (rounded: the fold's threshold,
+#: any nearby value works), pi/4 and pi/2 (the doubles nearest).
+_T = tuple((-1.0) ** k / (2 * k + 1) for k in range(12))
+_T0, _T1, _T2, _T3, _T4, _T5, _T6, _T7, _T8, _T9, _T10, _T11 = _T
+_TAN_PI_8 = math.sqrt(2.0) - 1.0
+_PI_4, _PI_2 = 0.25 * math.pi, 0.5 * math.pi
 
 
 #: ln_unit's range reduction, step by step: below 2^-s, scale by 2^s (exact) and count s,
@@ -138,5 +152,52 @@ def _sincos_quarters(u, q1, q2, q3, q4):  # floats or arrays
             (1.0 - 2.0 * neg_c) * (c * even + s * odd))
 
 
+def atan2_pos(y: float, x: float) -> float:
+    """atan2(y, x) in [0, pi/2] for y, x >= 0 (0.0 when both are 0; NaN when either is)."""
+    swap = y > x
+    den = y if swap else x
+    r = (x if swap else y) / (den if den > 0.0 else 1.0)  # in [0, 1]
+    big = 1.0 if r > _TAN_PI_8 else 0.0
+    t = _atan_fold(r, big)
+    return _atan_unfold(t, math.sqrt(1.0 + t * t), big, 1.0 if swap else 0.0) + 0.0 * (y + x)
+
+
+def atan2_pos_array(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """atan2_pos element by element (the same doubles)."""
+    swap = y > x
+    den = np.where(swap, y, x)
+    r = np.where(swap, x, y) / np.where(den > 0.0, den, 1.0)
+    big = (r > _TAN_PI_8) * 1.0
+    t = _atan_fold(r, big)
+    return _atan_unfold(t, np.sqrt(1.0 + t * t), big, swap * 1.0) + 0.0 * (y + x)
+
+
+def _atan_fold(r, big):  # floats or arrays
+    """atan2_pos's fold of r in [0, 1] (big 1.0: r above tan(pi/8)): (r - 1) / (r + 1) or r
+    (r / 1.0: exact)."""
+    return (r - big) / (1.0 + big * r)
+
+
+def _atan_unfold(t, s, big, swap):  # floats or arrays
+    """atan2_pos from the folded t and s = sqrt(1 + t^2): 2 atan(t / (1 + s)) by Taylor's
+    series, pi/4 added back where folded (big 1.0) and pi/2 - a where y > x (swap 1.0)."""
+    u = t / (1.0 + s)  # |u| <= tan(pi/16)
+    w = u * u
+    p = _T11 * w + _T10
+    p = p * w + _T9
+    p = p * w + _T8
+    p = p * w + _T7
+    p = p * w + _T6
+    p = p * w + _T5
+    p = p * w + _T4
+    p = p * w + _T3
+    p = p * w + _T2
+    p = p * w + _T1
+    p = p * w + _T0
+    a = 2.0 * (u * p) + big * _PI_4
+    return (1.0 - swap) * a + swap * (_PI_2 - a)
+
+
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (ln_unit, _scale_below, _ln_reduced, sincos_turns, _sincos_quarters)
+KERNELS = (ln_unit, _scale_below, _ln_reduced, sincos_turns, _sincos_quarters, atan2_pos,
+           _atan_fold, _atan_unfold)

@@ -19,9 +19,9 @@ period (lane_i[:, I_EPER]):
    ``integrate_rate`` (vector), the half angle's sine and cosine (scalar, libm's, as the fcu
    computes them), ``integrate_rotate`` and ``accel_policy`` (vector), stored as
    update_state stores them; every other update takes update_state whole (scalar);
-3. (``_record``) the estimation-error rows (estimator_lane.error_parts vectorised, its atan2
-   in a scalar pass) into the block's rows, and at each Ts the estimate (attitude, rate) as
-   the law's input.
+3. (``_record``) the estimation-error rows (estimator_lane.errors, vector) into the block's
+   rows (scalar: each lane's row count), and at each Ts the estimate (attitude, rate) as the
+   law's input.
 
 When the block ends, each lane's rows become its estimation-error statistics (p50, p95, p99
 and max of each error, compiled.lane_error_stats: numpy.percentile's doubles, computed by
@@ -408,22 +408,22 @@ def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF):  # pragma: 
 @numba.njit(inline="always")
 def _record(nb, Q, W, E, EF, DUE, RB, ERR, EB):  # pragma: no cover - compiled
     """After the estimators' updates: the estimation-error rows of the lanes whose gyro was
-    sampled (estimator_lane.errors: its arithmetic vectorised, its atan2 in a scalar pass)
-    into the block's rows EB (EB[0, l]: attitude error deg, EB[1, l]: rate error deg/s) and
-    the law's input, the estimate, where the law is due (DUE 1)."""
+    sampled (estimator_lane.errors, vector, into ERR; then each into its lane's next row,
+    scalar) into the block's rows EB (EB[0, l]: attitude error deg, EB[1, l]: rate error
+    deg/s) and the law's input, the estimate, where the law is due (DUE 1)."""
     for l in range(nb):  # vector
-        ERR[0, l], ERR[1, l], ERR[2, l] = estimator_lane.error_parts(
+        ERR[0, l], ERR[1, l] = estimator_lane.errors(
             kb._get4(Q, 0, l), kb._get4(EF, EF_Q, l), kb._get3(W, 0, l),
             kb._get3(EF, EF_RATE, l))
         R = quat.quat_to_mat(kb._get4(EF, EF_Q, l))
         if DUE[l] == 1:
             kb._put9(RB, 0, l, R)
             kb._put3(RB, 9, l, kb._get3(EF, EF_RATE, l))
-    for l in range(nb):  # scalar: the rows, with atan2
+    for l in range(nb):  # scalar: the rows
         if E[E_FLAG, l] & (F_DUE + 3 * F_LOST + F_G) == F_DUE + F_G:
             n = E[E_NEST, l]
-            EB[0, l, n] = estimator_lane.angle_deg(ERR[0, l], ERR[1, l])
-            EB[1, l, n] = ERR[2, l]
+            EB[0, l, n] = ERR[0, l]
+            EB[1, l, n] = ERR[1, l]
             E[E_NEST, l] = n + 1
 
 

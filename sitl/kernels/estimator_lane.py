@@ -31,7 +31,7 @@ from fcu.math.quat import quat_to_mat
 from fcu.math.vec import mtv
 from sitl import estimation
 from sitl import imu as si
-from sitl.kernels import streams
+from sitl.kernels import elementary, streams
 
 #: Layout of the IMU constants tuple ``imf`` (floats; ``imu_constants``): per triad (gyro,
 #: accel, mag) sig_n, sig_rw, lo, hi, lsb at 5 * triad; then the vibration (F_hover N,
@@ -155,40 +155,32 @@ def errors(qt: tuple[float, float, float, float], qe: tuple[float, float, float,
     """One row of the estimation errors EstimatorSide records (``attitude_errors_deg`` and
     sitl.estimation.EstimationRecord.arrays' rate error, in their numpy order of operations;
     tests/unit/test_kernels_estimator.py checks the bits): the attitude error angle (deg)
-    between the true qt and the estimated qe, and |we - wt| (deg/s)."""
-    n, c, ew = error_parts(qt, qe, wt, we)
-    return angle_deg(n, c), ew
-
-
-def error_parts(qt: tuple[float, float, float, float], qe: tuple[float, float, float, float],
-                wt: tuple[float, float, float], we: tuple[float, float, float]
-                ) -> tuple[float, float, float]:
-    """``errors`` up to its atan2 (sitl.kernels.estimator_blocks vectorises this part): the
-    error quaternion's |vector part| and |scalar part|, and |we - wt| (deg/s)."""
+    between the true qt and the estimated qe, and |we - wt| (deg/s). Plain arithmetic, no
+    libm call: sitl.kernels.estimator_blocks computes it across lanes."""
     c, vx, vy, vz = fe.error_quat(qt, qe)
     dx, dy, dz = we[0] - wt[0], we[1] - wt[1], we[2] - wt[2]
-    return (math.sqrt(vx * vx + vy * vy + vz * vz), abs(c),
+    return (angle_deg(math.sqrt(vx * vx + vy * vy + vz * vz), abs(c)),
             math.degrees(math.sqrt(dx * dx + dy * dy + dz * dz)))
 
 
 def angle_deg(n: float, c: float) -> float:
-    """The rotation angle (deg) of an error quaternion with |vector part| n, |scalar part| c."""
-    return math.degrees(2.0 * math.atan2(n, c))
+    """The rotation angle (deg) of an error quaternion with |vector part| n, |scalar part| c:
+    2 atan2(n, c), the arctangent sitl.kernels.elementary's (plain arithmetic: vectorised
+    across lanes in the kernels, the same doubles in numpy, ``attitude_errors_deg``)."""
+    return math.degrees(2.0 * elementary.atan2_pos(n, c))
 
 
 def attitude_errors_deg(qt: np.ndarray, qe: np.ndarray) -> np.ndarray:
     """Rotation angles (deg) between the true and estimated quaternions qt[i], qe[i] (N, 4),
-    w-first: sitl.estimation.quat_angle_deg's arithmetic with libm's atan2 (math.atan2, what
-    the kernels call) in place of numpy's arctan2, whose vectorised approximation may differ
-    from it in the last bit (it does on AVX-512 machines): the kernels' ``errors`` to the
-    bit."""
+    w-first: sitl.estimation.quat_angle_deg's arithmetic with ``angle_deg``'s arctangent
+    (sitl.kernels.elementary.atan2_pos_array) in place of numpy's arctan2, which rounds
+    differently in the last bits: the kernels' ``errors`` to the bit."""
     w = np.sum(qt * qe, axis=1)
     v = qt[:, :1] * qe[:, 1:] - qe[:, :1] * qt[:, 1:] - np.cross(qt[:, 1:], qe[:, 1:])
     n = np.linalg.norm(v, axis=1)
-    at = np.fromiter(map(math.atan2, n.tolist(), np.abs(w).tolist()), float, len(n))
-    return np.degrees(2.0 * at)
+    return np.degrees(2.0 * elementary.atan2_pos_array(n, np.abs(w)))
 
 
 #: The functions the kernels compile (with sitl.imu's and fcu.math.estimator's; vec.mtv is
 #: registered here: the lane's specific force).
-KERNELS = (sense, stand, stand_aligned, errors, error_parts, angle_deg, mtv)
+KERNELS = (sense, stand, stand_aligned, errors, angle_deg, mtv)

@@ -1,6 +1,7 @@
-"""sitl.kernels.elementary (the IMU's logarithm, sine and cosine in plain arithmetic) against
-libm (CPython's math, an independent implementation): within a few units in the last place;
-and the same doubles on a float, on a numpy array and compiled (numba)."""
+"""sitl.kernels.elementary (the IMU's logarithm, sine and cosine, the estimation errors'
+arctangent, in plain arithmetic) against libm (CPython's math, an independent
+implementation): within a few units in the last place; and the same doubles on a float, on a
+numpy array and compiled (numba)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,27 @@ UNITS = ([(RNG.getrandbits(32) + 0.5) * 2.0 ** -32 for _ in range(20_000)]
             math.nextafter(el._SQRT_HALF, 0.0)] + [2.0 ** -s for s in range(1, 34)])
 TURNS = [RNG.random() for _ in range(20_000)] + [k / 8.0 for k in range(8)] + [
     math.nextafter(k / 8.0, 0.0) for k in range(1, 9)]
+
+
+def _atan_args() -> list[tuple[float, float]]:
+    """(y, x) >= 0 as the estimation errors give them (an error quaternion's |vector part|
+    and |scalar part|: y^2 + x^2 = 1, y from 1e-9 to 1), ratios over many decades, and the
+    edges of atan2_pos's fold and swap."""
+    out = []
+    for _ in range(20_000):
+        y = 10.0 ** RNG.uniform(-9.0, 0.0)
+        out.append((y, math.sqrt(max(0.0, 1.0 - y * y))))
+        out.append((RNG.random() * 10.0 ** RNG.uniform(-8, 0),
+                    RNG.random() * 10.0 ** RNG.uniform(-8, 0)))
+    t = el._TAN_PI_8
+    for y, x in ((t, 1.0), (math.nextafter(t, 1.0), 1.0), (math.nextafter(t, 0.0), 1.0),
+                 (1.0, 1.0), (1.0, math.nextafter(1.0, 2.0)), (1.0, math.nextafter(1.0, 0.0)),
+                 (0.0, 1.0), (1.0, 0.0), (1e-300, 1.0), (1.0, 1e-300), (0.0, 0.0)):
+        out.append((y, x))
+    return out
+
+
+ATAN = _atan_args()
 
 
 def test_ln_unit_is_within_two_ulp_of_libm() -> None:
@@ -42,6 +64,17 @@ def test_sincos_turns_is_within_1e_15_of_libm() -> None:
     assert el.sincos_turns(0.25)[0] == 1.0 and el.sincos_turns(0.5)[1] == -1.0
 
 
+def test_atan2_pos_is_within_four_ulp_of_libm() -> None:
+    # its reduction (the ratio, the fold, the half angle) rounds three times before a series
+    # exact to the last bit: 4 ulp is the worst seen over these and 200,000 random pairs
+    worst = max(abs(el.atan2_pos(y, x) - math.atan2(y, x)) / math.ulp(math.atan2(y, x))
+                for y, x in ATAN if y > 0.0)
+    assert worst <= 4.0
+    assert el.atan2_pos(0.0, 0.0) == 0.0 and el.atan2_pos(0.0, 1.0) == 0.0
+    assert el.atan2_pos(1.0, 1.0) == math.pi / 4 and el.atan2_pos(1.0, 0.0) == math.pi / 2
+    assert math.isnan(el.atan2_pos(math.nan, 1.0)) and math.isnan(el.atan2_pos(1.0, math.nan))
+
+
 def test_arrays_give_the_same_doubles() -> None:
     u = np.array(UNITS)
     assert np.array_equal(el.ln_unit_array(u), [el.ln_unit(x) for x in UNITS])
@@ -52,6 +85,8 @@ def test_arrays_give_the_same_doubles() -> None:
     b = streams.base_word(3, 5, np.arange(1000, dtype=np.uint64))
     d = streams.unit(b, 0)
     assert np.array_equal(el.ln_unit_array(d), [el.ln_unit(x) for x in d.tolist()])
+    y, x = np.array(ATAN).T
+    assert el.atan2_pos_array(y, x).tolist() == [el.atan2_pos(a, c) for a, c in ATAN]
 
 
 def test_compiled_gives_the_same_doubles() -> None:
@@ -59,15 +94,18 @@ def test_compiled_gives_the_same_doubles() -> None:
     from sitl.kernels import compiled  # noqa: F401 - registers elementary's functions
 
     @numba.njit(error_model="numpy")
-    def both(u, v, out):  # pragma: no cover - compiled
+    def both(u, v, y, x, out):  # pragma: no cover - compiled
         for i in range(u.shape[0]):  # a loop over an array: the vectorised code path
             out[i, 0] = el.ln_unit(u[i])
             out[i, 1], out[i, 2] = el.sincos_turns(v[i])
+            out[i, 3] = el.atan2_pos(y[i], x[i])
 
-    n = min(len(UNITS), len(TURNS))
+    n = min(len(UNITS), len(TURNS), len(ATAN))
     u, v = np.array(UNITS[:n]), np.array(TURNS[:n])
-    out = np.zeros((n, 3))
-    both(u, v, out)
+    y, x = np.array(ATAN[:n]).T
+    out = np.zeros((n, 4))
+    both(u, v, np.ascontiguousarray(y), np.ascontiguousarray(x), out)
     assert out[:, 0].tolist() == [el.ln_unit(x) for x in UNITS[:n]]
     assert list(zip(out[:, 1].tolist(), out[:, 2].tolist(), strict=True)) == [
         el.sincos_turns(x) for x in TURNS[:n]]
+    assert out[:, 3].tolist() == [el.atan2_pos(a, c) for a, c in ATAN[:n]]

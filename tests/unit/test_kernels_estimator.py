@@ -115,7 +115,8 @@ def test_estimator_functions_compiled_equal_interpreted() -> None:
 
 def test_estimation_errors_are_the_records_bits() -> None:
     """estimator_lane.errors equals the errors EstimatorSide records (numpy's arithmetic,
-    libm's atan2) to the bit, and numpy's own arctan2 within two ulps (its one, doubled)."""
+    sitl.kernels.elementary's arctangent) to the bit, and numpy's own arctan2 within ten
+    ulps (elementary's 4 of libm's and numpy's 1, doubled)."""
     rng = random.Random("est-err")
     rec = estimation.EstimationRecord()
     rows = []
@@ -136,9 +137,10 @@ def test_estimation_errors_are_the_records_bits() -> None:
     att = el.attitude_errors_deg(qt, a["est_q"])
     assert np.array_equal(np.array(rows)[:, 0], att)
     assert np.array_equal(np.array(rows)[:, 1], a["est_rate_err_dps"])
-    # numpy's arctan2 (sitl.estimation.quat_angle_deg) against libm's: its ulp, doubled
+    # numpy's arctan2 (sitl.estimation.quat_angle_deg) against elementary's: the two
+    # arctangents' bounds against libm (4 ulp and 1), doubled
     ref = a["est_att_err_deg"]
-    assert np.all(np.abs(att - ref) <= 2.0 * np.spacing(np.maximum(att, ref)))
+    assert np.all(np.abs(att - ref) <= 10.0 * np.spacing(np.maximum(att, ref)))
 
 
 def _assert_same_run(spec) -> dict:
