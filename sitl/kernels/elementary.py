@@ -159,6 +159,8 @@ def atan2_pos(y: float, x: float) -> float:
     r = (x if swap else y) / (den if den > 0.0 else 1.0)  # in [0, 1]
     big = 1.0 if r > _TAN_PI_8 else 0.0
     t = _atan_fold(r, big)
+    # + 0.0 * (y + x): exact for finite y, x (the result is >= 0), NaN when either is NaN
+    # (a NaN x would otherwise pass through the selects above as a finite ratio)
     return _atan_unfold(t, math.sqrt(1.0 + t * t), big, 1.0 if swap else 0.0) + 0.0 * (y + x)
 
 

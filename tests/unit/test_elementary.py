@@ -65,8 +65,10 @@ def test_sincos_turns_is_within_1e_15_of_libm() -> None:
 
 
 def test_atan2_pos_is_within_four_ulp_of_libm() -> None:
-    # its reduction (the ratio, the fold, the half angle) rounds three times before a series
-    # exact to the last bit: 4 ulp is the worst seen over these and 200,000 random pairs
+    # the accuracy elementary's docstring states ("a few ulp"), held to at 4: its reduction
+    # (the ratio, the fold, the half angle) rounds a few times before a series exact to the
+    # last bit; 4 was also the worst seen over these and 200,000 random pairs, against libm's
+    # atan2 (itself within 1 ulp)
     worst = max(abs(el.atan2_pos(y, x) - math.atan2(y, x)) / math.ulp(math.atan2(y, x))
                 for y, x in ATAN if y > 0.0)
     assert worst <= 4.0
