@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
@@ -383,6 +383,8 @@ def _errors(eR: np.ndarray, eW: np.ndarray) -> AttitudeErrors:
 @FAST
 @given(_vec(1.0), rates, inertias, st.floats(0.0, 1.0), st.floats(0.0, 1.0),
        st.floats(1e-6, 1.0))
+@example(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.diag([0.01, 0.012, 0.02]), 0.0,
+         9.413401477658171e-161, 1e-6)  # a bound whose squares are subnormal (CI, 2026-12-15)
 def test_mu_is_bounded_by_deltaR_plus_deltaE(eR: np.ndarray, eW: np.ndarray, J: np.ndarray,
                                              dR: float, dE: float, a: float) -> None:
     """(4.30): mu = -(deltaR + deltaE) eA/(|eA| + a), eA = eW + c J^-1 eR (4.24/4.25), so
@@ -395,10 +397,12 @@ def test_mu_is_bounded_by_deltaR_plus_deltaE(eR: np.ndarray, eW: np.ndarray, J: 
     D = dR + dE
     expected = -D * eA / (np.linalg.norm(eA) + a)
     np.testing.assert_allclose(mu, expected, rtol=1e-12, atol=1e-15)
+    # |mu| by math.hypot (scaled): numpy's norm squares first, and for bounds near 1e-160
+    # the squares are subnormal and lose digits (|mu| came out above D by 1e-5 relative)
     if D > 0.0:
-        assert np.linalg.norm(mu) < D
+        assert math.hypot(*mu) < D
     else:
-        assert np.linalg.norm(mu) == 0.0
+        assert math.hypot(*mu) == 0.0
 
 
 def test_mu_approaches_its_bound_for_large_errors() -> None:
