@@ -16,6 +16,9 @@
   ``register_jitable`` and builds the lane-by-lane loop: the single vehicle (with its
   history) and the reference the blocks below are tested against. Import it only where the
   kernels are wanted: importing numba costs about 0.3 s.
+- ``sitl.kernels.borrow``: ``borrow``, an array's view without numba's reference count (no
+  atomic increments and decrements where the blocks pass their rows around), and ``keep``,
+  which holds the owner alive to the end of the kernel.
 - ``sitl.kernels.blocks``: the navigation lanes (no estimator) flown in blocks, time outer and
   lanes inner, each stage a loop over lanes of the same scalar functions, vectorised by LLVM
   (SIMD), with the calls (atan2, sine, cosine) and rare paths in short scalar passes.

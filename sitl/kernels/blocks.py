@@ -66,6 +66,7 @@ from fcu.math import quat, so3, vec
 from sitl import plant as sp
 from sitl.kernels import compiled as kc
 from sitl.kernels import streams, trace
+from sitl.kernels.borrow import borrow, keep
 
 #: Lanes per block (the arrays of one block stay within the core's first-level cache).
 BLOCK = 32
@@ -329,15 +330,19 @@ def _step(nb, P, Q, W, F, FC, DM):  # pragma: no cover - compiled
 
 @numba.njit(inline="always")
 def block_arrays():  # pragma: no cover - compiled
-    """A block's state: every float row in one array, every integer row in another, BLOCK
-    columns each, and their named parts as views of their rows (S, KI, then C, Q, W, F, FC,
-    DM, ST, SC, NV, RB; I, K, NEED, DUE). The rows' offsets from one base are constants and
-    nb <= BLOCK, so LLVM proves that the stages' rows never overlap instead of checking it
-    at run time before every loop (about 1,000 comparisons a loop with the rows as separate
-    arrays)."""
-    S = np.zeros((NC + 58, BLOCK))
-    KI = np.zeros((NIB + NK + 2, BLOCK), dtype=np.int64)
-    return (S, KI, S[0:NC], S[NC:NC + 4], S[NC + 4:NC + 7], S[NC + 7:NC + 11],
+    """A block's state: every float row in one array (S), every integer row in another (KI),
+    BLOCK columns each; their named parts are ``block_views``. The rows' offsets from one
+    base are constants and nb <= BLOCK, so LLVM proves that the stages' rows never overlap
+    instead of checking it at run time before every loop (about 1,000 comparisons a loop
+    with the rows as separate arrays)."""
+    return np.zeros((NC + 58, BLOCK)), np.zeros((NIB + NK + 2, BLOCK), dtype=np.int64)
+
+
+@numba.njit(inline="always")
+def block_views(S, KI):  # pragma: no cover - compiled
+    """block_arrays' named parts, views of the rows of S (C, Q, W, F, FC, DM, ST, SC, NV,
+    RB) and of KI (I, K, NEED, DUE)."""
+    return (S[0:NC], S[NC:NC + 4], S[NC + 4:NC + 7], S[NC + 7:NC + 11],
             S[NC + 11:NC + 15], S[NC + 15:NC + 18], S[NC + 18:NC + 34], S[NC + 34:NC + 37],
             S[NC + 37:NC + 46], S[NC + 46:NC + 58], KI[0:NIB], KI[NIB:NIB + NK],
             KI[NIB + NK], KI[NIB + NK + 1])
@@ -354,7 +359,11 @@ def fly_block(lanes, args, out_f, out_i):  # pragma: no cover - compiled
     if lanes.shape[0] > BLOCK:
         raise ValueError("fly_block flies at most BLOCK lanes")
     nb = min(lanes.shape[0], BLOCK)
-    S, KI, C, Q, W, F, FC, DM, ST, SC, NV, RB, I, K, NEED, DUE = block_arrays()
+    S0, KI0 = block_arrays()
+    # borrowed (sitl.kernels.borrow): no atomic reference counts in the stages
+    C, Q, W, F, FC, DM, ST, SC, NV, RB, I, K, NEED, DUE = block_views(borrow(S0), borrow(KI0))
+    lanes, lf, li, dtab = borrow(lanes), borrow(lf), borrow(li), borrow(dtab)
+    out_f, out_i = borrow(out_f), borrow(out_i)
     _load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K)
     tabled = False
     for l in range(nb):
@@ -372,6 +381,8 @@ def fly_block(lanes, args, out_f, out_i):  # pragma: no cover - compiled
     for l in range(nb):
         kc.finish_lane(I[I_LANE, l], _get4(Q, 0, l), _get3(W, 0, l), _get16(ST, l),
                        K[K_NREC, l], K[K_OUT, l], 0, spin2, out_f, out_i)
+    keep(S0)  # the owners live until here (sitl.kernels.borrow)
+    keep(KI0)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")

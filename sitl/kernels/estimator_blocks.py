@@ -51,6 +51,7 @@ from sitl import imu as si
 from sitl.kernels import blocks as kb
 from sitl.kernels import compiled as kc
 from sitl.kernels import estimator_lane, streams
+from sitl.kernels.borrow import borrow, keep
 
 BLOCK = kb.BLOCK
 block_size = kb.block_size
@@ -439,13 +440,20 @@ def fly_est_block(lanes, args, out_f, out_i, est_stats):  # pragma: no cover - c
     if lanes.shape[0] > BLOCK:
         raise ValueError("fly_est_block flies at most BLOCK lanes")
     nb = min(lanes.shape[0], BLOCK)
-    S, KI, C, Q, W, F, FC, DM, ST, SC, NV, RB, I, K, NEED, DUE = kb.block_arrays()
-    U = np.zeros((NU + NEF + 3 + 4 + NX, BLOCK))
-    E = np.zeros((NE + NEI, BLOCK), dtype=np.int64)
+    S0, KI0 = kb.block_arrays()
+    U0 = np.zeros((NU + NEF + 3 + 4 + NX, BLOCK))
+    E0 = np.zeros((NE + NEI, BLOCK), dtype=np.int64)
+    # borrowed (sitl.kernels.borrow): no atomic reference counts in the stages
+    C, Q, W, F, FC, DM, ST, SC, NV, RB, I, K, NEED, DUE = kb.block_views(borrow(S0),
+                                                                       borrow(KI0))
+    U, E = borrow(U0), borrow(E0)
+    lanes, lf, li, dtab = borrow(lanes), borrow(lf), borrow(li), borrow(dtab)
+    out_f, out_i, est_stats = borrow(out_f), borrow(out_i), borrow(est_stats)
     EF, ERR, Z, X = (U[NU:NU + NEF], U[NU + NEF:NU + NEF + 3], U[NU + NEF + 3:NU + NEF + 7],
                      U[NU + NEF + 7:])
     EI = E[NE:]
-    EB = np.empty((2, BLOCK, n_steps + 1))  # estimation-error rows: one per plant step at most
+    EB0 = np.empty((2, BLOCK, n_steps + 1))  # estimation-error rows: one per plant step at most
+    EB = borrow(EB0)
     kb._load(lanes, lf, li, w0, h_us, n_steps, hf, C, I, Q, W, F, FC, DM, ST, K)
     _load_imu(lanes, lf, li, EK, U, E, EF, EI)
     _stand(nb, Q, Z, U, E, K, EF, EI, X, EK, EM, IMF, PER)
@@ -470,6 +478,11 @@ def fly_est_block(lanes, args, out_f, out_i, est_stats):  # pragma: no cover - c
                        kb._get16(ST, l), K[kb.K_NREC, l], K[kb.K_OUT, l], E[E_NEST, l], spin2,
                        out_f, out_i)
         kc.lane_error_stats(EB[0, l], EB[1, l], E[E_NEST, l], est_stats, I[kb.I_LANE, l])
+    keep(S0)  # the owners live until here (sitl.kernels.borrow)
+    keep(KI0)
+    keep(U0)
+    keep(E0)
+    keep(EB0)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
