@@ -4,7 +4,8 @@
   navigation draws (4.2)-(4.5); plain Python, used by sitl.navigation and sitl.imu in CPython
   and compiled into the kernels (the same numbers on both paths). No numba here.
 - ``sitl.kernels.elementary``: the logarithm, sine and cosine of sitl.imu's noise and vibration
-  in plain IEEE arithmetic (the same doubles in CPython, numpy and numba; vectorisable).
+  (and the estimation errors' arctangent) in plain IEEE arithmetic and fixed tables (the same
+  doubles in CPython, numpy and numba; vectorisable).
 - ``sitl.kernels.trace``: the campaign statistics sample by sample (plain Python, compiled).
 - ``sitl.kernels.quantiles``: numpy.percentile's linear percentiles to the bit (an order
   statistic by a histogram of bit patterns and a quickselect), for the estimator blocks'

@@ -9,10 +9,13 @@ they call (fcu.math.quat.quat_to_mat, fcu.math.vec, fcu.math.so3.rodrigues). Thi
 registers each of those function objects with ``numba.extending.register_jitable``: numba
 then compiles any call to them from jitted code (and their calls to one another, resolved
 through their own modules' globals) from their Python source, while the objects themselves
-stay the plain functions the interpreter runs. The loops below (and their per-lane pieces)
-are this module's own, compiled with ``cache=True`` and without fastmath (so LLVM neither
-reassociates nor fuses multiply-adds: IEEE operations in the source's order, the
-interpreter's bits), and with numpy's error model: a division by zero gives the IEEE
+stay the plain functions the interpreter runs. The one exception is a table read:
+sitl.kernels.elementary's two table readers index tuples in CPython and are overloaded here
+with reads of the same doubles as arrays (``_array_reader``: a tuple indexed at run time
+compiles to a branch per read and stops a loop vectorising). The loops below (and their
+per-lane pieces) are this module's own, compiled with ``cache=True`` and without fastmath
+(so LLVM neither reassociates nor fuses multiply-adds: IEEE operations in the source's
+order, the interpreter's bits), and with numpy's error model: a division by zero gives the IEEE
 infinity or NaN, which ends its lane (NAN), where Python's model would raise out of the
 whole batch (and keep the loops from vectorising).
 
@@ -51,7 +54,7 @@ from pathlib import Path
 import llvmlite.binding as llvm
 import numba
 import numpy as np
-from numba.extending import register_jitable
+from numba.extending import overload, register_jitable
 
 from fcu.math import estimator as fe
 from fcu.math import kernels as fk
@@ -110,6 +113,31 @@ for _f in (*fk.KERNELS, *streams.KERNELS, *elementary.KERNELS, *trace.KERNELS, *
            sp.forces_of_controls, quat.quat_to_mat, vec.mm, vec.mtm, vec.mv, vec.transpose,
            so3.rodrigues, so3.rodrigues_coeffs, so3.rodrigues_of):
     register_jitable(_f)
+
+
+def _array_reader(tables: tuple[np.ndarray, ...]):
+    """The compiled form of an elementary table reader (elementary.READERS), for numba's
+    overload: one load from each of its tables (the tuples' doubles as frozen arrays),
+    which the loops over lanes vectorise as gathers."""
+    if len(tables) == 2:
+        t0, t1 = tables
+
+        def impl2(i):
+            return t0[i], t1[i]
+
+        return lambda i: impl2
+    t0, t1, t2 = tables
+
+    def impl3(i):
+        return t0[i], t1[i], t2[i]
+
+    return lambda i: impl3
+
+
+for _f, _tables in zip(elementary.READERS, (
+        (elementary.LN_C_A, elementary.LN_LOG_A, elementary.LN_INV_A),
+        (elementary.TURN_SIN_A, elementary.TURN_COS_A)), strict=True):
+    overload(_f)(_array_reader(_tables))
 
 #: Lane outcome codes (out_i[:, 4]).
 RUNNING, NAN, DIVERGED = 0, 1, 2

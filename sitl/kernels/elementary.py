@@ -8,22 +8,26 @@ rules), and a vector math library rounds differently from CPython's libm, so a l
 would depend on the path that drew it. These functions use only +, -, *, / and comparisons,
 each correctly rounded, in a fixed order: every path computes the same double.
 
-Branch-free form: the arithmetic (``_ln_reduced``, ``_sincos_quarters``) runs on floats, on
-numpy arrays (the Imu's block draws, sitl.imu) and compiled alike; the choices before it are
-selects of exact values, written twice: ``x if c else y`` on a float (``ln_unit``,
-``sincos_turns``; numba vectorises these selects, while ``1.0 * (x < c)`` measured 5x slower,
-the bool converted through memory) and ``np.where`` or ``(x < c) * 1.0`` on an array (the
-``_array`` functions). The quarter-turn choice is a 0.0 / 1.0 weight, and selecting with
-weights is exact: x * 1.0 + y * 0.0 == x for the finite x, y here (up to the sign of a zero).
+Branch-free form: the arithmetic (``_ln_table``, ``_sincos_table``, ``_atan_unfold``) runs on
+floats, on numpy arrays (the Imu's block draws, sitl.imu) and compiled alike; the choices
+before it are selects of exact values and table reads, written twice: ``x if c else y`` and
+``_ln_point`` / ``_turn_point`` on a float (numba vectorises these selects, while
+``1.0 * (x < c)`` measured 5x slower, the bool converted through memory) and ``np.where``, a
+cast and fancy indexing on an array (the ``_array`` functions). The table reads are tuples in
+CPython and arrays compiled (sitl.kernels.compiled overloads the two readers: indexing a
+tuple of 256 floats compiles to a branch per read and stopped the loops over lanes
+vectorising, 343 against 209 ns per estimator vehicle-step); the same doubles either way.
 
 - ``ln_unit(u)``: ln u for u in [2^-63, 1]. u is scaled by exact powers of two into
-  m in [sqrt(1/2), sqrt(2)), u = m 2^-e, then ln u = 2 atanh(z) - e ln 2 with
-  z = (m - 1) / (m + 1), |z| <= 0.1716, and atanh's series z (1 + z^2/3 + ... + z^18/19)
-  (the next term is below 2e-18 relative).
+  [1/2, 1], u = m 2^-e; c, the nearest of the 257 points 1/2 + i/512, is taken out
+  exactly (m - c, Sterbenz), r = (m - c) / c by the table's 1/c, |r| <= 2^-9, and
+  ln u = ln c + log1p(r) - e ln 2, log1p by its series to r^6 (the next term is below
+  2^-56 |r|); ln c from the table (libm's log, rounded once). No division.
 - ``sincos_turns(u)``: (sin 2 pi u, cos 2 pi u) for u in [0, 1) (an angle in turns). The
-  nearest quarter turn q/4 is taken out exactly (Sterbenz), x = 2 pi (u - q/4) in
-  [-pi/4, pi/4], then Taylor's series of sin x to x^17 and of cos x to x^16 (the next terms
-  are below 1e-19), and the quarter turns put back by swapping and negating.
+  nearest 256th of a turn i/256 is taken out exactly (x = 256 u, x - i exact, Sterbenz),
+  h = 2 pi (x - i) / 256, |h| <= pi/256; sin h and cos h - 1 by Taylor's series to h^7 and
+  h^6, and the angle sum with the table's sin and cos of 2 pi i / 256 (libm's on the first
+  eighth turn, the rest by symmetry: the quarter turns exact).
 
 - ``atan2_pos(y, x)``: atan2(y, x) for y, x >= 0 (an error quaternion's |vector part| and
   |scalar part|). The ratio r = min / max in [0, 1]; above tan(pi/8) it is folded,
@@ -42,16 +46,11 @@ import math
 import numpy as np
 
 LN2 = 0.6931471805599453  # ln 2, the double nearest
-_TWO_PI = 2.0 * math.pi
-_SQRT_HALF = 0.7071067811865476
-#: atanh's series: 1 / (2k + 1), k = 0 .. 9.
-_A = tuple(1.0 / (2 * k + 1) for k in range(10))
-#: Taylor's coefficients: sin (-1)^k / (2k + 1)!, cos (-1)^k / (2k)!, k = 0 .. 8.
-_S = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(9))
-_C = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(9))
-_A0, _A1, _A2, _A3, _A4, _A5, _A6, _A7, _A8, _A9 = _A
-_S0, _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = _S
-_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8 = _C
+#: Taylor's coefficients: sin (-1)^k / (2k + 1)!, cos (-1)^k / (2k)!, k = 0 .. 3.
+_S = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(4))
+_C = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(4))
+_S0, _S1, _S2, _S3 = _S
+_C0, _C1, _C2, _C3 = _C
 #: atan's series: (-1)^k / (2k + 1), k = 0 .. 11; tan(pi/8) (rounded: the fold's threshold,
 #: any nearby value works), pi/4 and pi/2 (the doubles nearest).
 _T = tuple((-1.0) ** k / (2 * k + 1) for k in range(12))
@@ -59,11 +58,48 @@ _T0, _T1, _T2, _T3, _T4, _T5, _T6, _T7, _T8, _T9, _T10, _T11 = _T
 _TAN_PI_8 = math.sqrt(2.0) - 1.0
 _PI_4, _PI_2 = 0.25 * math.pi, 0.5 * math.pi
 
+#: ln_unit's table: the points c_i = 1/2 + i/512 (exact), i = 0 .. 256, their logarithms and
+#: reciprocals (the doubles nearest: libm's log, a division), as tuples (CPython) and arrays
+#: (numpy; the kernels, sitl.kernels.compiled); ``_ln_point`` reads them.
+LN_POINTS = 512
+LN_C = tuple(0.5 + i / LN_POINTS for i in range(LN_POINTS // 2 + 1))
+LN_LOG = tuple(math.log(c) for c in LN_C)
+LN_INV = tuple(1.0 / c for c in LN_C)
+#: log1p's series for |r| <= 2^-9: (-1)^(k+1) / k, k = 1 .. 6.
+_L1, _L2, _L3, _L4, _L5, _L6 = (1.0, -0.5, 1.0 / 3.0, -0.25, 0.2, -1.0 / 6.0)
+#: sincos_turns' table: the sines and cosines of the angles 2 pi i / 256, i = 0 .. 256
+#: (``_turn_table``), as tuples and arrays; ``_turn_point`` reads them.
+TURN_POINTS = 256
+
+
+def _turn_table(n: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(sin, cos) of 2 pi i / n, i = 0 .. n (n a multiple of 8): libm's on the first eighth
+    turn, the rest by the exact symmetries (swaps and negations), so that every entry is
+    within about 1 ulp and the quarter turns are exactly 0 and +-1."""
+    q8 = n // 8
+    first = [(math.sin(2.0 * math.pi * k / n), math.cos(2.0 * math.pi * k / n))
+             for k in range(q8 + 1)]
+    quarter = first + [(c, s) for s, c in reversed(first[:-1])]  # 0 .. n/4
+    sines, cosines = [], []
+    for i in range(n + 1):
+        q, k = divmod(i, n // 4)
+        s1, c1 = quarter[k]
+        s1, c1 = ((s1, c1), (c1, -s1), (-s1, -c1), (-c1, s1), (s1, c1))[q]
+        sines.append(s1 + 0.0)  # no negative zeros
+        cosines.append(c1 + 0.0)
+    return tuple(sines), tuple(cosines)
+
+
+TURN_SIN, TURN_COS = _turn_table(TURN_POINTS)
+_STEP = 2.0 * math.pi / TURN_POINTS
+#: The tables as arrays (the same doubles).
+LN_C_A, LN_LOG_A, LN_INV_A, TURN_SIN_A, TURN_COS_A = (
+    np.array(t) for t in (LN_C, LN_LOG, LN_INV, TURN_SIN, TURN_COS))
+
 
 #: ln_unit's range reduction, step by step: below 2^-s, scale by 2^s (exact) and count s,
-#: s = 32, 16, 8, 4, 2, 1; then below sqrt(1/2), double (into [sqrt(1/2), sqrt(2))).
-_LN_STEPS = (*((2.0 ** -s, 2.0 ** s, float(s)) for s in (32, 16, 8, 4, 2, 1)),
-             (_SQRT_HALF, 2.0, 1.0))
+#: s = 32, 16, 8, 4, 2, 1 (into [1/2, 1]).
+_LN_STEPS = tuple((2.0 ** -s, 2.0 ** s, float(s)) for s in (32, 16, 8, 4, 2, 1))
 
 
 def ln_unit(u: float) -> float:
@@ -75,8 +111,13 @@ def ln_unit(u: float) -> float:
     u, e = _scale_below(u, e, *_LN_STEPS[3])
     u, e = _scale_below(u, e, *_LN_STEPS[4])
     u, e = _scale_below(u, e, *_LN_STEPS[5])
-    u, e = _scale_below(u, e, *_LN_STEPS[6])
-    return _ln_reduced(u, e)
+    c, ln_c, inv_c = _ln_point(int((u - 0.5) * LN_POINTS + 0.5))  # the nearest point
+    return _ln_table(u - c, ln_c, inv_c, e)
+
+
+def _ln_point(i: int) -> tuple[float, float, float]:
+    """ln_unit's table at i: (c_i, ln c_i, 1 / c_i) (compiled: the arrays, one load each)."""
+    return LN_C[i], LN_LOG[i], LN_INV[i]
 
 
 def _scale_below(u: float, e: float, below: float, up: float, s: float) -> tuple[float, float]:
@@ -93,63 +134,52 @@ def ln_unit_array(u: np.ndarray) -> np.ndarray:
         c = u < below
         u = u * np.where(c, up, 1.0)
         e = e + np.where(c, s, 0.0)
-    return _ln_reduced(u, e)
+    i = ((u - 0.5) * LN_POINTS + 0.5).astype(np.int64)
+    return _ln_table(u - LN_C_A[i], LN_LOG_A[i], LN_INV_A[i], e)
 
 
-def _ln_reduced(m, e):  # floats or arrays
-    """ln(m 2^-e) for m in [sqrt(1/2), sqrt(2)): 2 atanh((m - 1) / (m + 1)) - e ln 2."""
-    z = (m - 1.0) / (m + 1.0)
-    w = z * z
-    p = _A9 * w + _A8
-    p = p * w + _A7
-    p = p * w + _A6
-    p = p * w + _A5
-    p = p * w + _A4
-    p = p * w + _A3
-    p = p * w + _A2
-    p = p * w + _A1
-    p = p * w + _A0
-    return 2.0 * z * p - e * LN2
+def _ln_table(d, ln_c, inv_c, e):  # floats or arrays
+    """ln(u 2^-e) from u = c + d (c the table's point nearest u, d exact), ln c and 1 / c:
+    ln c + log1p(d / c) - e ln 2, log1p by its series on r = d (1 / c), |r| <= 2^-9."""
+    r = d * inv_c
+    p = _L6 * r + _L5
+    p = p * r + _L4
+    p = p * r + _L3
+    p = p * r + _L2
+    p = p * r + _L1
+    return ln_c + r * p - e * LN2
 
 
 def sincos_turns(u: float) -> tuple[float, float]:
     """(sin 2 pi u, cos 2 pi u) for u in [0, 1) turns."""
-    return _sincos_quarters(u, 1.0 if u >= 0.125 else 0.0, 1.0 if u >= 0.375 else 0.0,
-                            1.0 if u >= 0.625 else 0.0, 1.0 if u >= 0.875 else 0.0)
+    x = u * TURN_POINTS  # exact
+    i = int(x + 0.5)  # the nearest point
+    s0, c0 = _turn_point(i)
+    return _sincos_table(x - i, s0, c0)
+
+
+def _turn_point(i: int) -> tuple[float, float]:
+    """sincos_turns' table at i: (sin, cos) of 2 pi i / 256 (compiled: the arrays)."""
+    return TURN_SIN[i], TURN_COS[i]
 
 
 def sincos_turns_array(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """sincos_turns element by element (the same doubles)."""
-    return _sincos_quarters(u, (u >= 0.125) * 1.0, (u >= 0.375) * 1.0, (u >= 0.625) * 1.0,
-                            (u >= 0.875) * 1.0)
+    x = u * TURN_POINTS
+    i = (x + 0.5).astype(np.int64)
+    return _sincos_table(x - i, TURN_SIN_A[i], TURN_COS_A[i])
 
 
-def _sincos_quarters(u, q1, q2, q3, q4):  # floats or arrays
-    """sincos_turns with u's quarter-turn weights: q_i = 1.0 when u >= (2 i - 1) / 8."""
-    x = _TWO_PI * (u - 0.25 * (q1 + q2 + q3 + q4))  # in [-pi/4, pi/4]; u - q/4 exact
-    w = x * x
-    s = _S8 * w + _S7
-    s = s * w + _S6
-    s = s * w + _S5
-    s = s * w + _S4
-    s = s * w + _S3
-    s = s * w + _S2
-    s = s * w + _S1
-    s = (s * w + _S0) * x
-    c = _C8 * w + _C7
-    c = c * w + _C6
-    c = c * w + _C5
-    c = c * w + _C4
-    c = c * w + _C3
-    c = c * w + _C2
-    c = c * w + _C1
-    c = c * w + _C0
-    odd = (q1 - q2) + (q3 - q4)  # one or three quarter turns: sine and cosine swap
-    even = 1.0 - odd
-    neg_s = q2 - q4  # quarter turns 2, 3: the sine negated
-    neg_c = q1 - q3  # quarter turns 1, 2: the cosine negated
-    return ((1.0 - 2.0 * neg_s) * (s * even + c * odd),
-            (1.0 - 2.0 * neg_c) * (c * even + s * odd))
+def _sincos_table(d, s0, c0):  # floats or arrays
+    """(sin, cos) of a + h, a = 2 pi i / 256 the table's angle (sine s0, cosine c0) and
+    h = 2 pi d / 256 for the exact remainder d = 256 u - i in [-1/2, 1/2]: |h| <= pi/256,
+    sin h and cos h - 1 by Taylor's series to h^7 and h^6 (the next terms are below 2e-23),
+    then the angle sum."""
+    h = d * _STEP
+    w = h * h
+    sh = ((_S3 * w + _S2) * w + _S1) * w * h + h
+    ch = ((_C3 * w + _C2) * w + _C1) * w  # cos h - 1
+    return s0 + (s0 * ch + c0 * sh), c0 + (c0 * ch - s0 * sh)
 
 
 def atan2_pos(y: float, x: float) -> float:
@@ -201,5 +231,7 @@ def _atan_unfold(t, s, big, swap):  # floats or arrays
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-KERNELS = (ln_unit, _scale_below, _ln_reduced, sincos_turns, _sincos_quarters, atan2_pos,
+#: The table readers, which sitl.kernels.compiled overloads with array reads.
+READERS = (_ln_point, _turn_point)
+KERNELS = (ln_unit, _scale_below, _ln_table, sincos_turns, _sincos_table, atan2_pos,
            _atan_fold, _atan_unfold)

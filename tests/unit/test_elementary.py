@@ -15,12 +15,19 @@ from sitl.kernels import elementary as el
 from sitl.kernels import streams
 
 RNG = random.Random(20261215)
-#: Unit draws as sitl.kernels.streams makes them, and the edges of ln_unit's range reduction.
+#: Unit draws as sitl.kernels.streams makes them, the edges of ln_unit's range reduction and
+#: the midpoints between its table's points (where the nearest point changes), on both sides.
+_MID = [0.5 + (i + 0.5) / el.LN_POINTS for i in range(el.LN_POINTS // 2)]
 UNITS = ([(RNG.getrandbits(32) + 0.5) * 2.0 ** -32 for _ in range(20_000)]
-         + [2.0 ** -33, 2.0 ** -63, 1.0 - 2.0 ** -33, 1.0, 0.5, el._SQRT_HALF,
-            math.nextafter(el._SQRT_HALF, 0.0)] + [2.0 ** -s for s in range(1, 34)])
-TURNS = [RNG.random() for _ in range(20_000)] + [k / 8.0 for k in range(8)] + [
-    math.nextafter(k / 8.0, 0.0) for k in range(1, 9)]
+         + [2.0 ** -33, 2.0 ** -63, 1.0 - 2.0 ** -33, 1.0, 0.5, math.nextafter(1.0, 0.0)]
+         + [2.0 ** -s for s in range(1, 34)] + _MID
+         + [math.nextafter(m, 0.0) for m in _MID] + [math.nextafter(m, 1.0) for m in _MID])
+#: Angles in turns: random, the eighth turns, and the midpoints between sincos_turns' table
+#: points on both sides.
+_TMID = [(i + 0.5) / el.TURN_POINTS for i in range(el.TURN_POINTS)]
+TURNS = ([RNG.random() for _ in range(20_000)] + [k / 8.0 for k in range(8)]
+         + [math.nextafter(k / 8.0, 0.0) for k in range(1, 9)] + _TMID
+         + [math.nextafter(m, 0.0) for m in _TMID] + [math.nextafter(m, 1.0) for m in _TMID])
 
 
 def _atan_args() -> list[tuple[float, float]]:
@@ -59,9 +66,11 @@ def test_sincos_turns_is_within_1e_15_of_libm() -> None:
         a = 2.0 * math.pi * u
         assert abs(s - math.sin(a)) <= 1e-15 and abs(c - math.cos(a)) <= 1e-15
         # two squares and a sum, each rounded, on values within ~1 ulp: about 2 ulp of 1.0
-        assert abs(s * s + c * c - 1.0) <= 4e-16
+        assert abs(s * s + c * c - 1.0) <= 4.5e-16
+    # the table's quarter turns are exact (its symmetries), and so is h = 0 there
     assert el.sincos_turns(0.0) == (0.0, 1.0)
-    assert el.sincos_turns(0.25)[0] == 1.0 and el.sincos_turns(0.5)[1] == -1.0
+    assert el.sincos_turns(0.25) == (1.0, 0.0) and el.sincos_turns(0.5) == (0.0, -1.0)
+    assert el.sincos_turns(0.75) == (-1.0, 0.0)
 
 
 def test_atan2_pos_is_within_four_ulp_of_libm() -> None:
