@@ -24,8 +24,9 @@
   lanes inner, each stage a loop over lanes of the same scalar functions, vectorised by LLVM
   (SIMD), with the calls (atan2, sine, cosine) and rare paths in short scalar passes.
 - ``sitl.kernels.estimator_blocks``: the estimator lanes flown in blocks the same way: the IMU
-  and the estimator's common path vectorised across lanes, the rest of the estimator's
-  update, its libm calls and the magnetometer in scalar passes, the stand in the block too.
+  and the estimator's common path (the magnetometer's steps too) vectorised across lanes,
+  its libm calls and the rest of the estimator's update in scalar passes, the stand in the
+  block too.
 - ``sitl.kernels.ticks``: the controller updates of a single-vehicle kernel run, recomputed
   compiled, from which sitl.kernel_run rebuilds the reference runner's result.
 - ``sitl.kernels.imu_compiled``: ``CompiledImu``, sitl.imu.Imu with its sample compiled (the

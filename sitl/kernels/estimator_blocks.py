@@ -12,13 +12,15 @@ period (lane_i[:, I_EPER]):
    reads (``triad_read``), computed for every lane and stored (masked) where the lane is due
    and the sensor sampled; sitl.kernels.elementary's logarithm, sine and cosine keep these
    loops free of libm calls;
-2. (``_update_estimates``) the magnetometer's read where it is due (scalar: at its lower
-   rate), then the estimator's update. On update_state's common path (aligned, time forward,
-   every sample in range, no clip, no frozen gyro, no gap, no magnetometer sample: about
-   90 % of the updates) across lanes: fcu.math.estimator's ``correction`` and
-   ``integrate_rate`` (vector), the half angle's sine and cosine (scalar, libm's, as the fcu
-   computes them), ``integrate_rotate`` and ``accel_policy`` (vector), stored as
-   update_state stores them; every other update takes update_state whole (scalar);
+2. (``_update_estimates``) the magnetometer's reads on the steps where one is due (vector,
+   ``_mag_read``), then the estimator's update. On update_state's common path (aligned, time
+   forward, every sample in range, a usable magnetometer sample or none, no clip, no frozen
+   gyro, no gap) across lanes: fcu.math.estimator's ``correction`` (vector), on a
+   magnetometer's step its ``mag_term`` (scalar: libm's arcsine, arctangent and remainder,
+   as the fcu computes them), ``integrate_rate`` (vector), the half angle's sine and cosine
+   (scalar, libm's), ``integrate_rotate`` and ``accel_policy`` (vector), stored as
+   update_state stores them; every other update takes update_state whole (scalar), and so
+   does every magnetometer step on the stand until some lane of the block has aligned;
 3. (``_record``) the estimation-error rows (estimator_lane.errors, vector) into the block's
    rows (scalar: each lane's row count), and at each Ts the estimate (attitude, rate) as the
    law's input.
@@ -82,9 +84,14 @@ EI_T0, EI_HAS, EI_ALIGNED, EI_AL, EI_CNT, EI_DEG, EI_SAME, EI_HASL, EI_DIS = (
 NEI = 24
 #: Rows of the estimator's common path (``_fast_begin``): omega_y - b_hat (3), the new b_hat
 #: (3), the rotation rate (3), its angle over dt, the new |a| low-passed, the accel weight,
-#: dt (s), the half angle's sine and cosine.
+#: dt (s), the half angle's sine and cosine; on a magnetometer's step (``_fast_begin_mag``)
+#: also |omega_y - b_hat|, d_hat (3) and omega_mes (3) between its stages.
 X_O, X_B, X_R, X_TH, X_ANF, X_WA, X_DT, X_SH, X_CH = 0, 3, 6, 9, 10, 11, 12, 13, 14
-NX = 15
+X_SPIN, X_D, X_E = 15, 16, 19
+NX = 22
+#: This period's estimator paths (E_FAST): on the common path, the accelerometer disagrees,
+#: the magnetometer's sample was not fused (its inclination off: mag_term).
+P_FAST, P_OFF, P_MAG_OFF = 1, 2, 4
 #: This period's flags (E_FLAG): due, lost (2 bits), gyro, accel, mag sampled; a lane whose
 #: stand is over (released or failed).
 F_DUE, F_LOST, F_G, F_A, F_M, F_RELEASED = 1, 2, 8, 16, 32, 64
@@ -241,37 +248,113 @@ def _sense(nb, Q, W, F, U, E, IMF, PER):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always")
+def _fast_correct(l, U, E, EF, EI, EK, lim, with_mag):  # pragma: no cover - compiled
+    """Lane l's update up to the magnetometer's term: whether it takes update_state's common
+    path (its gyro sampled, aligned, time forward, every sample in range, a usable
+    magnetometer sample or none, no clip, no frozen gyro, no gap), its dt (s), b_hat and
+    fcu.math.estimator.correction's outputs. lim: EK[13:17] (clip, the gyro's and the
+    accel's ranges, dt_max), taken out of the loops by the callers. The test is written
+    with & on its comparisons: a helper returning an ``and`` chain stops the callers' loops
+    vectorising (benchmarks/README.md)."""
+    clip, grange, arange, dt_max = lim
+    fl = E[E_FLAG, l]
+    gx, gy, gz = U[U_Y, l], U[U_Y + 1, l], U[U_Y + 2, l]
+    ax, ay, az = U[U_Y + 3, l], U[U_Y + 4, l], U[U_Y + 5, l]
+    has_a = fl & F_A != 0
+    t, t0 = E[E_T, l], EI[EI_T0, l]
+    dt = (t - t0) * 1e-6
+    fast = ((fl & (F_DUE + 3 * F_LOST + F_G) == F_DUE + F_G)
+            & ((fl & F_M == 0)
+               | (with_mag & fe.mag_valid(U[U_Y + 6, l], U[U_Y + 7, l], U[U_Y + 8, l])))
+            & (EI[EI_HAS, l] != 0) & (EI[EI_ALIGNED, l] != 0) & (t > t0)
+            & fe.in_range(gx, gy, gz, grange)
+            & (fe.in_range(ax, ay, az, arange) | (not has_a))
+            & (-clip < gx) & (gx < clip) & (-clip < gy) & (gy < clip) & (-clip < gz)
+            & (gz < clip)
+            & (not ((EI[EI_HASL, l] != 0) & (gx == EF[EF_LAST, l])
+                    & (gy == EF[EF_LAST + 1, l]) & (gz == EF[EF_LAST + 2, l])))
+            & (dt <= dt_max))
+    b = kb._get3(EF, EF_B, l)
+    return fast, dt, b, fe.correction(kb._get4(EF, EF_Q, l), b, EF[EF_AN, l], dt, gx, gy, gz,
+                                      has_a, (ax, ay, az), EK)
+
+
+@numba.njit(inline="always")
+def _fast_rate(X, l, b, ox, oy, oz, spin, ex, ey, ez, dt, EK):  # pragma: no cover - compiled
+    """fcu.math.estimator.integrate_rate of lane l into X (the new b_hat, the rotation rate,
+    its angle)."""
+    bx, by, bz, rx, ry, rz, th = fe.integrate_rate(b, ox, oy, oz, spin, ex, ey, ez, dt, EK)
+    kb._put3(X, X_B, l, (bx, by, bz))
+    kb._put3(X, X_R, l, (rx, ry, rz))
+    X[X_TH, l] = th
+
+
+@numba.njit(inline="always")
 def _fast_begin(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
-    """The estimator's update up to its sine and cosine (vector), for the lanes whose gyro
-    was sampled and whose update takes update_state's common path: aligned, time forward,
-    every sample in range, no clip, no frozen gyro, no gap, no magnetometer this period
-    (the others take update_state whole, ``_update_estimates``). fcu.math.estimator's
-    ``correction`` and ``integrate_rate`` into X; E_FAST says which lanes."""
-    clip, grange, arange, dt_max = EK[13], EK[14], EK[15], EK[16]
+    """The estimator's update up to its sine and cosine (vector) on a step without a
+    magnetometer sample, for the lanes whose update takes update_state's common path
+    (``_fast_correct``; the others take update_state whole, ``_update_estimates``):
+    fcu.math.estimator's ``correction`` and ``integrate_rate`` into X; E_FAST says which
+    lanes."""
+    lim = (EK[13], EK[14], EK[15], EK[16])
     for l in range(nb):  # vector
-        fl = E[E_FLAG, l]
-        gx, gy, gz = U[U_Y, l], U[U_Y + 1, l], U[U_Y + 2, l]
-        ax, ay, az = U[U_Y + 3, l], U[U_Y + 4, l], U[U_Y + 5, l]
-        has_a = fl & F_A != 0
-        t, t0 = E[E_T, l], EI[EI_T0, l]
-        dt = (t - t0) * 1e-6
-        fast = (fl & (F_DUE + 3 * F_LOST + F_G + F_M) == F_DUE + F_G
-                and EI[EI_HAS, l] != 0 and EI[EI_ALIGNED, l] != 0 and t > t0
-                and fe.in_range(gx, gy, gz, grange)
-                and (fe.in_range(ax, ay, az, arange) or not has_a)
-                and -clip < gx < clip and -clip < gy < clip and -clip < gz < clip
-                and not (EI[EI_HASL, l] != 0 and gx == EF[EF_LAST, l]
-                         and gy == EF[EF_LAST + 1, l] and gz == EF[EF_LAST + 2, l])
-                and dt <= dt_max)
-        b = kb._get3(EF, EF_B, l)
-        (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa, off) = fe.correction(
-            kb._get4(EF, EF_Q, l), b, EF[EF_AN, l], dt, gx, gy, gz, has_a, (ax, ay, az), EK)
-        bx, by, bz, rx, ry, rz, th = fe.integrate_rate(b, ox, oy, oz, spin, ex, ey, ez, dt, EK)
+        fast, dt, b, (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa, off) = _fast_correct(
+            l, U, E, EF, EI, EK, lim, False)
+        _fast_rate(X, l, b, ox, oy, oz, spin, ex, ey, ez, dt, EK)
         kb._put3(X, X_O, l, (ox, oy, oz))
-        kb._put3(X, X_B, l, (bx, by, bz))
-        kb._put3(X, X_R, l, (rx, ry, rz))
-        X[X_TH, l], X[X_ANF, l], X[X_WA, l], X[X_DT, l] = th, anf, wa, dt
-        E[E_FAST, l] = (1 if fast else 0) + (2 if off else 0)
+        X[X_ANF, l], X[X_WA, l], X[X_DT, l] = anf, wa, dt
+        E[E_FAST, l] = (P_FAST if fast else 0) + (P_OFF if off else 0)
+
+
+@numba.njit(inline="always")
+def _fast_begin_mag(nb, U, E, EF, EI, X, EK, EM):  # pragma: no cover - compiled
+    """``_fast_begin`` on a step where some lane's magnetometer sampled (``_mag_read``): the
+    lanes with a usable sample take the common path too, fcu.math.estimator.advance's
+    ``mag_term`` between ``correction`` and ``integrate_rate`` (vector), in a scalar pass
+    (its arcsine, arctangent and remainder are libm's, as in the fcu)."""
+    lim = (EK[13], EK[14], EK[15], EK[16])
+    for l in range(nb):  # vector
+        fast, dt, b, (ox, oy, oz, spin, dx, dy, dz, ex, ey, ez, anf, wa, off) = _fast_correct(
+            l, U, E, EF, EI, EK, lim, True)
+        kb._put3(X, X_O, l, (ox, oy, oz))
+        kb._put3(X, X_D, l, (dx, dy, dz))
+        kb._put3(X, X_E, l, (ex, ey, ez))
+        X[X_SPIN, l], X[X_ANF, l], X[X_WA, l], X[X_DT, l] = spin, anf, wa, dt
+        E[E_FAST, l] = (P_FAST if fast else 0) + (P_OFF if off else 0)
+    for l in range(nb):  # scalar: the magnetometer's term
+        if E[E_FAST, l] & P_FAST != 0 and E[E_FLAG, l] & F_M != 0:
+            w, x, y, z = kb._get4(EF, EF_Q, l)
+            dx, dy, dz = kb._get3(X, X_D, l)
+            ex, ey, ez = kb._get3(X, X_E, l)
+            ex, ey, ez, used = fe.mag_term(w, x, y, z, dx, dy, dz, U[U_Y + 6, l],
+                                           U[U_Y + 7, l], U[U_Y + 8, l], ex, ey, ez, EM)
+            kb._put3(X, X_E, l, (ex, ey, ez))
+            E[E_FAST, l] += 0 if used else P_MAG_OFF
+    for l in range(nb):  # vector
+        ox, oy, oz = kb._get3(X, X_O, l)
+        ex, ey, ez = kb._get3(X, X_E, l)
+        _fast_rate(X, l, kb._get3(EF, EF_B, l), ox, oy, oz, X[X_SPIN, l], ex, ey, ez,
+                   X[X_DT, l], EK)
+
+
+@numba.njit(inline="always")
+def _mag_read(nb, Q, U, E, IMF):  # pragma: no cover - compiled
+    """The magnetometer's reads (vector) of the lanes due, not lost and whose magnetometer
+    sampled (E_FLAG), on the true attitude Q: the samples into U (zeros elsewhere), the
+    bias walked and the read counted where read."""
+    mo = estimator_lane.IM_MAG
+    for l in range(nb):  # vector
+        on = E[E_FLAG, l] & (F_DUE + 3 * F_LOST + F_M) == F_DUE + F_M
+        m = vec.mtv(quat.quat_to_mat(kb._get4(Q, 0, l)), (IMF[mo], IMF[mo + 1], IMF[mo + 2]))
+        base = streams.base_word(E[E_K0, l], E[E_K1 + 2, l], E[E_N + 2, l])
+        mx, my, mz, bm = _read(U, 24, l, m[0] + IMF[mo + 3], m[1] + IMF[mo + 4],
+                               m[2] + IMF[mo + 5], 0.0, 0.0, 0.0, base, IMF, 10)
+        if on:
+            kb._put3(U, 33, l, bm)
+            E[E_N + 2, l] += 1
+        U[U_Y + 6, l] = mx if on else 0.0
+        U[U_Y + 7, l] = my if on else 0.0
+        U[U_Y + 8, l] = mz if on else 0.0
 
 
 @numba.njit(inline="always")
@@ -280,24 +363,24 @@ def _fast_sincos(nb, E, X):  # pragma: no cover - compiled
     the half angle), scalar."""
     for l in range(nb):
         th = X[X_TH, l]
-        if E[E_FAST, l] & 1 != 0 and th > 1e-12:
+        if E[E_FAST, l] & P_FAST != 0 and th > 1e-12:
             X[X_SH, l], X[X_CH, l] = math.sin(0.5 * th), math.cos(0.5 * th)
 
 
 @numba.njit(inline="always")
-def _fast_end(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
+def _fast_end(nb, U, E, EF, EI, X, EK, with_mag):  # pragma: no cover - compiled
     """The common path's rest (vector): ``integrate_rotate`` and ``accel_policy``, stored
     as update_state stores them (its state after an accepted sample) where the quaternion
     stayed in bounds; a lane whose did not is left to update_state (E_FAST cleared)."""
     dis_s = EK[18]
     for l in range(nb):  # vector
         ff = E[E_FAST, l]
-        fast = ff & 1 != 0
+        fast = ff & P_FAST != 0
         q2, ok = fe.integrate_rotate(kb._get4(EF, EF_Q, l), X[X_R, l], X[X_R + 1, l],
                                      X[X_R + 2, l], X[X_TH, l], X[X_SH, l], X[X_CH, l],
                                      X[X_DT, l])
         anorm, dis_t, disagree, gated, raised = fe.accel_policy(
-            E[E_FLAG, l] & F_A != 0, X[X_ANF, l], X[X_WA, l], ff & 2 != 0, X[X_DT, l],
+            E[E_FLAG, l] & F_A != 0, X[X_ANF, l], X[X_WA, l], ff & P_OFF != 0, X[X_DT, l],
             EF[EF_AN, l], EF[EF_DIS, l], EI[EI_DIS, l] != 0, dis_s)
         if fast and ok:
             kb._put4(EF, EF_Q, l, q2)
@@ -310,6 +393,8 @@ def _fast_end(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
             EI[EI_CNT + fe.C_SAMPLES, l] += 1
             EI[EI_CNT + fe.C_GATED, l] += 1 if gated else 0
             EI[EI_CNT + fe.C_DISAGREE, l] += 1 if raised else 0
+            if with_mag:
+                EI[EI_CNT + fe.C_MAG_DISAGREE, l] += 1 if ff & P_MAG_OFF != 0 else 0
         if fast and not ok:
             E[E_FAST, l] = 0
 
@@ -320,33 +405,36 @@ def _fast_end(nb, U, E, EF, EI, X, EK):  # pragma: no cover - compiled
 # its own it measured 20 % slower (its rows no longer provably disjoint, see blocks).
 @numba.njit(error_model="numpy")
 def _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF):  # pragma: no cover - compiled
-    """The rest of estimator_lane.sense for the lanes due and not lost: the estimator's
-    common path across lanes (``_fast_begin``, ``_fast_sincos``, ``_fast_end``), then
-    (scalar) the magnetometer's read where it is due and, on a gyro sample off the common
-    path, fcu.math.estimator.update_state whole (its policy branches and libm calls)."""
-    _fast_begin(nb, U, E, EF, EI, X, EK)
+    """The rest of estimator_lane.sense for the lanes due and not lost: the magnetometer's
+    reads where due (``_mag_read``, on the steps with one), the estimator's common path
+    across lanes (``_fast_begin`` or ``_fast_begin_mag``, ``_fast_sincos``, ``_fast_end``),
+    then (scalar) on a gyro sample off the common path fcu.math.estimator.update_state whole
+    (its policy branches and libm calls)."""
+    nm = na = 0
+    for l in range(nb):  # vector
+        nm += 1 if E[E_FLAG, l] & (F_DUE + 3 * F_LOST + F_M) == F_DUE + F_M else 0
+        na += 1 if EI[EI_ALIGNED, l] != 0 else 0
+    if nm != 0:
+        _mag_read(nb, Q, U, E, IMF)
+    mag = nm != 0 and na != 0  # on the stand, before any lane aligned: update_state
+    if mag:
+        _fast_begin_mag(nb, U, E, EF, EI, X, EK, EM)
+    else:
+        _fast_begin(nb, U, E, EF, EI, X, EK)
     _fast_sincos(nb, E, X)
-    _fast_end(nb, U, E, EF, EI, X, EK)
-    mo = estimator_lane.IM_MAG
+    if mag:
+        _fast_end(nb, U, E, EF, EI, X, EK, True)
+    else:
+        _fast_end(nb, U, E, EF, EI, X, EK, False)
     for l in range(nb):
         fl = E[E_FLAG, l]
-        if fl & (F_DUE + 3 * F_LOST) != F_DUE or E[E_FAST, l] & 1 != 0:
+        if fl & (F_DUE + 3 * F_LOST + F_G) != F_DUE + F_G or E[E_FAST, l] & P_FAST != 0:
             continue
-        took_m = fl & F_M != 0
-        mx = my = mz = 0.0
-        if took_m:
-            m = vec.mtv(quat.quat_to_mat(kb._get4(Q, 0, l)), (IMF[mo], IMF[mo + 1],
-                                                               IMF[mo + 2]))
-            base = streams.base_word(E[E_K0, l], E[E_K1 + 2, l], E[E_N + 2, l])
-            E[E_N + 2, l] += 1
-            mx, my, mz, bm = _read(U, 24, l, m[0] + IMF[mo + 3], m[1] + IMF[mo + 4],
-                                   m[2] + IMF[mo + 5], 0.0, 0.0, 0.0, base, IMF, 10)
-            kb._put3(U, 33, l, bm)
-        if fl & F_G != 0:
-            st, _ = fe.update_state(_est_get(EF, EI, l), E[E_T, l], U[U_Y, l], U[U_Y + 1, l],
-                                    U[U_Y + 2, l], fl & F_A != 0, U[U_Y + 3, l],
-                                    U[U_Y + 4, l], U[U_Y + 5, l], took_m, mx, my, mz, EK, EM)
-            _est_put(EF, EI, l, st)
+        st, _ = fe.update_state(_est_get(EF, EI, l), E[E_T, l], U[U_Y, l], U[U_Y + 1, l],
+                                U[U_Y + 2, l], fl & F_A != 0, U[U_Y + 3, l], U[U_Y + 4, l],
+                                U[U_Y + 5, l], fl & F_M != 0, U[U_Y + 6, l], U[U_Y + 7, l],
+                                U[U_Y + 8, l], EK, EM)
+        _est_put(EF, EI, l, st)
 
 
 @numba.njit(inline="always")
