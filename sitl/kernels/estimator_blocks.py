@@ -476,7 +476,8 @@ def _stand(nb, Q, Z, U, E, K, EF, EI, X, EK, EM, IMF, PER):  # pragma: no cover 
 @numba.njit(inline="always")
 def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF):  # pragma: no cover - compiled
     """Stage 2's scalar pass at sample k (t us): lost lanes end; the estimators' updates
-    (``_update_estimates``); the lanes whose law is due at this Ts (DUE 1)."""
+    (``_update_estimates``); the lanes whose law is due at this Ts (DUE 1): their number."""
+    nz = 0
     for l in range(nb):
         DUE[l] = 0
         fl = E[E_FLAG, l]
@@ -491,7 +492,9 @@ def _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF):  # pragma: 
             ts = I[kb.I_TS, l]
             E[E_NEXTZ, l] = (t // ts + 1) * ts  # fcu.math.sampling.ZeroOrderHold
             DUE[l] = 1
+            nz += 1
     _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF)
+    return nz
 
 
 @numba.njit(inline="always")
@@ -555,9 +558,10 @@ def fly_est_block(lanes, args, out_f, out_i, est_stats):  # pragma: no cover - c
         t = k * h_us
         if _due(t, nb, Q, W, E, K, spin2):
             _sense(nb, Q, W, F, U, E, IMF, PER)
-            _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF)
+            nz = _estimate(k, t, nb, I, Q, U, E, K, DUE, EF, EI, X, EK, EM, IMF)
             _record(nb, Q, W, E, EF, DUE, RB, ERR, EB)
-            kb._law(k, nb, C, RB, FC, K, DUE, robust, J, Ji, thrust, fmax, k_rp, k_yaw)
+            if nz:  # the law at its Ts only (every IMU period otherwise: 4x at Ts 4 ms)
+                kb._law(k, nb, C, RB, FC, K, DUE, robust, J, Ji, thrust, fmax, k_rp, k_yaw)
         if tabled:
             kb._disturb(t, nb, I, DM, K, dtab, period_us)
         kb._step(nb, P, Q, W, F, FC, DM)
