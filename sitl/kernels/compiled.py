@@ -9,15 +9,16 @@ they call (fcu.math.quat.quat_to_mat, fcu.math.vec, fcu.math.so3.rodrigues). Thi
 registers each of those function objects with ``numba.extending.register_jitable``: numba
 then compiles any call to them from jitted code (and their calls to one another, resolved
 through their own modules' globals) from their Python source, while the objects themselves
-stay the plain functions the interpreter runs. The one exception is a table read:
+stay the plain functions the interpreter runs. The exceptions are a table read and frexp:
 sitl.kernels.elementary's two table readers index tuples in CPython and are overloaded here
 with reads of the same doubles as arrays (``_array_reader``: a tuple indexed at run time
-compiles to a branch per read and stops a loop vectorising). The loops below (and their
-per-lane pieces) are this module's own, compiled with ``cache=True`` and without fastmath
-(so LLVM neither reassociates nor fuses multiply-adds: IEEE operations in the source's
-order, the interpreter's bits), and with numpy's error model: a division by zero gives the IEEE
-infinity or NaN, which ends its lane (NAN), where Python's model would raise out of the
-whole batch (and keep the loops from vectorising).
+compiles to a branch per read and stops a loop vectorising), and its ``_frexp_unit``
+(math.frexp) with the double's bit fields (``_frexp_fields``; libm's frexp is a call).
+The loops below (and their per-lane pieces) are this module's own, compiled with
+``cache=True`` and without fastmath (so LLVM neither reassociates nor fuses multiply-adds:
+IEEE operations in the source's order, the interpreter's bits), and with numpy's error
+model: a division by zero gives the IEEE infinity or NaN, which ends its lane (NAN), where
+Python's model would raise out of the whole batch (and keep the loops from vectorising).
 
 The on-disk cache lives in ``<NUMBA_CACHE_DIR or ~/.cache/so3_attitude/numba>/<tag>``, the tag
 a hash of every source file above: numba's own cache checks only this file's time stamp, not
@@ -52,9 +53,11 @@ import os
 from pathlib import Path
 
 import llvmlite.binding as llvm
+import llvmlite.ir as llvm_ir
 import numba
 import numpy as np
-from numba.extending import overload, register_jitable
+from numba.core import types
+from numba.extending import intrinsic, overload, register_jitable
 
 from fcu.math import estimator as fe
 from fcu.math import kernels as fk
@@ -132,6 +135,37 @@ def _array_reader(tables: tuple[np.ndarray, ...]):
         return t0[i], t1[i], t2[i]
 
     return lambda i: impl3
+
+
+@intrinsic
+def _bits_of(typingctx, x):  # pragma: no cover - compiled
+    """A double's 64 bits as an int64 (a bit cast: no arithmetic)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _double_of(typingctx, b):  # pragma: no cover - compiled
+    """The double whose 64 bits are the int64 b (``_bits_of``'s inverse)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+@overload(elementary._frexp_unit)
+def _frexp_fields(u):
+    """elementary._frexp_unit compiled: math.frexp of a positive normal double from its bit
+    fields (the exponent less 1022, the mantissa with the exponent of 1/2): the same (m, ex),
+    and vectorisable."""
+    def impl(u):
+        b = _bits_of(u)
+        return (_double_of((b & 0xFFFFFFFFFFFFF) | (1022 << 52)),
+                ((b >> 52) & 0x7FF) - 1022)
+
+    return impl
 
 
 for _f, _tables in zip(elementary.READERS, (

@@ -5,8 +5,9 @@ vectorisable by LLVM (no libm call, no branch).
 
 Why not libm: a libm call in a loop over lanes keeps the loop scalar (sitl.kernels.blocks'
 rules), and a vector math library rounds differently from CPython's libm, so a lane's noise
-would depend on the path that drew it. These functions use only +, -, *, / and comparisons,
-each correctly rounded, in a fixed order: every path computes the same double.
+would depend on the path that drew it. These functions use only +, -, *, /, comparisons,
+frexp and table reads, each exact or correctly rounded, in a fixed order: every path computes
+the same double.
 
 Branch-free form: the arithmetic (``_ln_table``, ``_sincos_table``, ``_atan_unfold``) runs on
 floats, on numpy arrays (the Imu's block draws, sitl.imu) and compiled alike; the choices
@@ -17,11 +18,14 @@ cast and fancy indexing on an array (the ``_array`` functions). The table reads 
 CPython and arrays compiled (sitl.kernels.compiled overloads the two readers: indexing a
 tuple of 256 floats compiles to a branch per read and stopped the loops over lanes
 vectorising, 343 against 209 ns per estimator vehicle-step); the same doubles either way.
+``_frexp_unit`` is math.frexp in CPython and np.frexp on arrays; compiled, it reads the
+double's exponent and mantissa fields (libm's frexp is a call; the selects it replaced, six
+exact scalings by 2^32 ... 2^1, cost about 5 % of an estimator vehicle-step).
 
-- ``ln_unit(u)``: ln u for u in [2^-63, 1]. u is scaled by exact powers of two into
-  [1/2, 1], u = m 2^-e; c, the nearest of the 257 points 1/2 + i/512, is taken out
-  exactly (m - c, Sterbenz), r = (m - c) / c by the table's 1/c, |r| <= 2^-9, and
-  ln u = ln c + log1p(r) - e ln 2, log1p by its series to r^6 (the next term is below
+- ``ln_unit(u)``: ln u for u in [2^-63, 1]. u = m 2^ex with m in [1/2, 1) (frexp,
+  exact); c, the nearest of the 257 points 1/2 + i/512, is taken out exactly (m - c,
+  Sterbenz), r = (m - c) / c by the table's 1/c, |r| <= 2^-9, and
+  ln u = ln c + log1p(r) + ex ln 2, log1p by its series to r^6 (the next term is below
   2^-56 |r|); ln c from the table (libm's log, rounded once). No division.
 - ``sincos_turns(u)``: (sin 2 pi u, cos 2 pi u) for u in [0, 1) (an angle in turns). The
   nearest 256th of a turn i/256 is taken out exactly (x = 256 u, x - i exact, Sterbenz),
@@ -97,22 +101,17 @@ LN_C_A, LN_LOG_A, LN_INV_A, TURN_SIN_A, TURN_COS_A = (
     np.array(t) for t in (LN_C, LN_LOG, LN_INV, TURN_SIN, TURN_COS))
 
 
-#: ln_unit's range reduction, step by step: below 2^-s, scale by 2^s (exact) and count s,
-#: s = 32, 16, 8, 4, 2, 1 (into [1/2, 1]).
-_LN_STEPS = tuple((2.0 ** -s, 2.0 ** s, float(s)) for s in (32, 16, 8, 4, 2, 1))
-
-
 def ln_unit(u: float) -> float:
     """The natural logarithm of u in [2^-63, 1] (a unit draw, sitl.kernels.streams.unit)."""
-    # _LN_STEPS written out (a loop over the tuple is not unrolled for the vectoriser)
-    u, e = _scale_below(u, 0.0, *_LN_STEPS[0])
-    u, e = _scale_below(u, e, *_LN_STEPS[1])
-    u, e = _scale_below(u, e, *_LN_STEPS[2])
-    u, e = _scale_below(u, e, *_LN_STEPS[3])
-    u, e = _scale_below(u, e, *_LN_STEPS[4])
-    u, e = _scale_below(u, e, *_LN_STEPS[5])
-    c, ln_c, inv_c = _ln_point(int((u - 0.5) * LN_POINTS + 0.5))  # the nearest point
-    return _ln_table(u - c, ln_c, inv_c, e)
+    m, ex = _frexp_unit(u)  # u = m 2^ex, m in [1/2, 1): exact
+    c, ln_c, inv_c = _ln_point(int((m - 0.5) * LN_POINTS + 0.5))  # the nearest point
+    return _ln_table(m - c, ln_c, inv_c, float(-ex))
+
+
+def _frexp_unit(u: float) -> tuple[float, int]:
+    """math.frexp of a positive normal u: (m, ex), u = m 2^ex, m in [1/2, 1) (exact;
+    compiled: the double's exponent field, sitl.kernels.compiled)."""
+    return math.frexp(u)
 
 
 def _ln_point(i: int) -> tuple[float, float, float]:
@@ -120,22 +119,11 @@ def _ln_point(i: int) -> tuple[float, float, float]:
     return LN_C[i], LN_LOG[i], LN_INV[i]
 
 
-def _scale_below(u: float, e: float, below: float, up: float, s: float) -> tuple[float, float]:
-    """One step of ln_unit's range reduction: (u up, e + s) when u < below, else (u, e + 0)
-    (up a power of two: exact)."""
-    c = u < below
-    return u * (up if c else 1.0), e + (s if c else 0.0)
-
-
 def ln_unit_array(u: np.ndarray) -> np.ndarray:
     """ln_unit element by element (the same doubles)."""
-    e = 0.0
-    for below, up, s in _LN_STEPS:
-        c = u < below
-        u = u * np.where(c, up, 1.0)
-        e = e + np.where(c, s, 0.0)
-    i = ((u - 0.5) * LN_POINTS + 0.5).astype(np.int64)
-    return _ln_table(u - LN_C_A[i], LN_LOG_A[i], LN_INV_A[i], e)
+    m, ex = np.frexp(u)
+    i = ((m - 0.5) * LN_POINTS + 0.5).astype(np.int64)
+    return _ln_table(m - LN_C_A[i], LN_LOG_A[i], LN_INV_A[i], (-ex).astype(np.float64))
 
 
 def _ln_table(d, ln_c, inv_c, e):  # floats or arrays
@@ -231,7 +219,8 @@ def _atan_unfold(t, s, big, swap):  # floats or arrays
 
 
 #: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-#: The table readers, which sitl.kernels.compiled overloads with array reads.
+#: The table readers, which sitl.kernels.compiled overloads with array reads, and frexp, which
+#: it overloads with the double's bit fields (libm's frexp is a call: no vector loop).
 READERS = (_ln_point, _turn_point)
-KERNELS = (ln_unit, _scale_below, _ln_table, sincos_turns, _sincos_table, atan2_pos,
+KERNELS = (ln_unit, _ln_table, sincos_turns, _sincos_table, atan2_pos,
            _atan_fold, _atan_unfold)

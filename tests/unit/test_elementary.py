@@ -120,3 +120,22 @@ def test_compiled_gives_the_same_doubles() -> None:
     assert list(zip(out[:, 1].tolist(), out[:, 2].tolist(), strict=True)) == [
         el.sincos_turns(x) for x in TURNS[:n]]
     assert out[:, 3].tolist() == [el.atan2_pos(a, c) for a, c in ATAN[:n]]
+
+
+def test_compiled_frexp_is_math_frexp() -> None:
+    numba = pytest.importorskip("numba")
+    from sitl.kernels import compiled  # noqa: F401 - overloads elementary's frexp
+
+    @numba.njit
+    def fields(u, m, e):  # pragma: no cover - compiled
+        for i in range(u.shape[0]):
+            m[i], e[i] = el._frexp_unit(u[i])
+
+    # unit draws, every power of two of ln_unit's range, their neighbours, and doubles of
+    # other magnitudes (any positive normal double)
+    u = np.array(UNITS + [math.nextafter(2.0 ** -k, 1.0) for k in range(64)]
+                 + [math.nextafter(2.0 ** -k, 0.0) for k in range(64)]
+                 + [1e-300, 3.7, 1e300, 2.0 ** -1022, math.ulp(1.0)])
+    m, e = np.zeros_like(u), np.zeros(u.shape, dtype=np.int64)
+    fields(u, m, e)
+    assert list(zip(m.tolist(), e.tolist(), strict=True)) == [math.frexp(x) for x in u.tolist()]
