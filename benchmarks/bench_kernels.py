@@ -126,8 +126,10 @@ def lanes(duration_s: float, sizes: list[int], ref_n: int) -> list[dict[str, Any
     # these specs' stand_us is 0, the estimator's own alignment time), the largest batch
     n = sizes[-1]
     specs = [replace(sp, nav="estimator") for sp in _specs(n, duration_s)]
-    cb.run_batch(specs[:4], threads=1)  # both paths loaded (the parallel one has its own
-    cb.run_batch(specs[:4], threads=ncores)  # compiled function and the threading layer)
+    # both paths loaded before timing (the parallel one has its own compiled function and
+    # starts the threading layer)
+    cb.run_batch(specs[:4], threads=1)
+    cb.run_batch(specs[:4], threads=ncores)
     for th in (1, ncores):
         t = _best(lambda specs=specs, th=th: cb.run_batch(specs, threads=th), 3)
         rows.append({"what": f"kernels, estimator lanes (1 kHz IMU), {n} lanes, {th} thread(s)",

@@ -11,9 +11,10 @@ then compiles any call to them from jitted code (and their calls to one another,
 through their own modules' globals) from their Python source, while the objects themselves
 stay the plain functions the interpreter runs. The exceptions are a table read and frexp:
 sitl.kernels.elementary's two table readers index tuples in CPython and are overloaded here
-with reads of the same doubles as arrays (``_array_reader``: a tuple indexed at run time
-compiles to a branch per read and stops a loop vectorising), and its ``_frexp_unit``
-(math.frexp) with the double's bit fields (``_frexp_fields``; libm's frexp is a call).
+with reads of the same doubles as arrays (``_ln_point_arrays``, ``_turn_point_arrays``: a
+tuple indexed at run time compiles to a branch per read and stops a loop vectorising), and
+its ``_frexp_unit`` (math.frexp) with the double's bit fields (``_frexp_fields``; libm's
+frexp is a call).
 The loops below (and their per-lane pieces) are this module's own, compiled with
 ``cache=True`` and without fastmath (so LLVM neither reassociates nor fuses multiply-adds:
 IEEE operations in the source's order, the interpreter's bits), and with numpy's error
@@ -118,23 +119,19 @@ for _f in (*fk.KERNELS, *streams.KERNELS, *elementary.KERNELS, *trace.KERNELS, *
     register_jitable(_f)
 
 
-def _array_reader(tables: tuple[np.ndarray, ...]):
-    """The compiled form of an elementary table reader (elementary.READERS), for numba's
-    overload: one load from each of its tables (the tuples' doubles as frozen arrays),
-    which the loops over lanes vectorise as gathers."""
-    if len(tables) == 2:
-        t0, t1 = tables
+@overload(elementary._ln_point)
+def _ln_point_arrays(i):
+    """elementary._ln_point compiled: one load from each of its tables (the tuples' doubles
+    as frozen arrays), which the loops over lanes vectorise as gathers."""
+    c, lg, inv = elementary.LN_C_A, elementary.LN_LOG_A, elementary.LN_INV_A
+    return lambda i: (c[i], lg[i], inv[i])
 
-        def impl2(i):
-            return t0[i], t1[i]
 
-        return lambda i: impl2
-    t0, t1, t2 = tables
-
-    def impl3(i):
-        return t0[i], t1[i], t2[i]
-
-    return lambda i: impl3
+@overload(elementary._turn_point)
+def _turn_point_arrays(i):
+    """elementary._turn_point compiled, as ``_ln_point_arrays``."""
+    s, c = elementary.TURN_SIN_A, elementary.TURN_COS_A
+    return lambda i: (s[i], c[i])
 
 
 @intrinsic
@@ -168,10 +165,6 @@ def _frexp_fields(u):
     return impl
 
 
-for _f, _tables in zip(elementary.READERS, (
-        (elementary.LN_C_A, elementary.LN_LOG_A, elementary.LN_INV_A),
-        (elementary.TURN_SIN_A, elementary.TURN_COS_A)), strict=True):
-    overload(_f)(_array_reader(_tables))
 
 #: Lane outcome codes (out_i[:, 4]).
 RUNNING, NAN, DIVERGED = 0, 1, 2

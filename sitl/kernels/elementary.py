@@ -161,7 +161,8 @@ def sincos_turns_array(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _sincos_table(d, s0, c0):  # floats or arrays
     """(sin, cos) of a + h, a = 2 pi i / 256 the table's angle (sine s0, cosine c0) and
     h = 2 pi d / 256 for the exact remainder d = 256 u - i in [-1/2, 1/2]: |h| <= pi/256,
-    sin h and cos h - 1 by Taylor's series to h^7 and h^6 (the next terms are below 2e-23),
+    sin h and cos h - 1 by Taylor's series to h^7 and h^6 (the next terms are below 2e-23
+    and 2e-20),
     then the angle sum."""
     h = d * _STEP
     w = h * h
@@ -218,9 +219,8 @@ def _atan_unfold(t, s, big, swap):  # floats or arrays
     return (1.0 - swap) * a + swap * (_PI_2 - a)
 
 
-#: The functions the kernels compile (sitl.kernels.compiled registers each with numba).
-#: The table readers, which sitl.kernels.compiled overloads with array reads, and frexp, which
-#: it overloads with the double's bit fields (libm's frexp is a call: no vector loop).
-READERS = (_ln_point, _turn_point)
+#: The functions the kernels compile (sitl.kernels.compiled registers each with numba; it
+#: overloads the table readers ``_ln_point``, ``_turn_point`` with array reads and
+#: ``_frexp_unit`` with the double's bit fields instead).
 KERNELS = (ln_unit, _ln_table, sincos_turns, _sincos_table, atan2_pos,
            _atan_fold, _atan_unfold)

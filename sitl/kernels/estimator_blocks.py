@@ -422,7 +422,7 @@ def _update_estimates(nb, Q, U, E, EF, EI, X, EK, EM, IMF):  # pragma: no cover 
     else:
         _fast_begin(nb, U, E, EF, EI, X, EK)
     _fast_sincos(nb, E, X)
-    if mag:
+    if mag:  # with_mag a literal: each loop compiles without the other's store
         _fast_end(nb, U, E, EF, EI, X, EK, True)
     else:
         _fast_end(nb, U, E, EF, EI, X, EK, False)
